@@ -1,0 +1,450 @@
+"""Desired closed curves gamma: [0, 1) -> R^2 and their derivatives (SPEC section 2).
+
+Every shape gives a scalar path (``point``, ``tangent``, ``tangent_sum``) in plain
+Python, which is what a controller calls once a step, and a vectorised path
+(``points``, ``tangents``) over numpy arrays for evaluators and plots. numpy is
+imported only by the vectorised path, so an agent process on a small robot does
+not pay for it at start-up.
+
+A shape is rebuilt from ``spec()``, a JSON- and msgpack-serialisable dict, with
+``shape_from_spec``; a user's file is read by ``load_shape``.
+"""
+
+from __future__ import annotations
+
+import bisect
+import cmath
+import csv
+import json
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+from agents.errors import ShapeError
+
+if TYPE_CHECKING:
+    import numpy as np
+
+TWO_PI = 2.0 * math.pi
+
+FOURIER_COEFFICIENTS: dict[str, tuple[tuple[float, ...], tuple[float, ...]]] = {
+    "fourier1": ((0, 1, 0.76, 0.42, 0.26, 0.51, 0.40), (0, 0.30, 1, 0.58, 0.45, 0.50, 0.91)),
+    "fourier2": ((0, 1, 0.85, 0.76, 0.26, 0.50, 0.45), (0, 0.79, 1, 0.03, 0.94, 0.43, 0.84)),
+    "fourier3": ((0, 1, 0.95, 0.06, 0.08, 0.84, 0.74), (0, 0.31, 1, 0.61, 0.61, 0.16, 0.58)),
+    "fourier4": ((0, 1, 0.54, 0.37, 0.60, 0.63, 0.07), (0, 0.84, 1, 0.23, 0.26, 0.47, 0.99)),
+    "fourier5": ((0, 1, 0.10, 0.40, 0.15, 0.07, 0.40), (0, 0.80, 1, 0.22, 0.77, 0.28, 0.54)),
+    # the unit circle (cos 2 pi t, sin 2 pi t)
+    "circle": ((0, 0, 1), (0, 1, 0)),
+}
+
+SQUARE_POINTS = ((0.0, 0.0), (1.0, 0.0), (1.0, 1.0), (0.0, 1.0))
+STAR_POINTS = tuple(
+    (math.cos(a), math.sin(a))
+    for a in (9 * math.pi / 10, math.pi / 10, 13 * math.pi / 10, math.pi / 2, 17 * math.pi / 10)
+)
+
+BUILTIN_NAMES = (*FOURIER_COEFFICIENTS, "square", "star", "heart")
+
+
+def _numpy():
+    import numpy
+
+    return numpy
+
+
+def _wrap_t(t: float) -> float:
+    t = t % 1.0
+    return 0.0 if t >= 1.0 else t  # -1e-17 % 1.0 == 1.0
+
+
+class Shape:
+    """A closed curve. Subclasses implement the scalar and vectorised evaluations."""
+
+    name: str
+
+    def point(self, t: float) -> tuple[float, float]:
+        raise NotImplementedError
+
+    def tangent(self, t: float) -> tuple[float, float]:
+        """gamma'(t), the derivative with respect to t."""
+        raise NotImplementedError
+
+    def points(self, t: Any) -> np.ndarray:
+        """gamma(t) for an array of t, shape t.shape + (2,)."""
+        raise NotImplementedError
+
+    def tangents(self, t: Any) -> np.ndarray:
+        raise NotImplementedError
+
+    def spec(self) -> dict[str, Any]:
+        raise NotImplementedError
+
+    def tangent_sum(self, t: float, lead: float, step: float, count: int) -> tuple[float, float]:
+        """sum over l = 1..count of gamma'(t + lead - l * step).
+
+        This is the sum in the ideal position of SPEC sections 4 and 5. The
+        base version adds the terms one by one; subclasses may do better.
+        """
+        sx = sy = 0.0
+        for ell in range(1, count + 1):
+            dx, dy = self.tangent(t + lead - ell * step)
+            sx += dx
+            sy += dy
+        return sx, sy
+
+    @property
+    def size(self) -> float:
+        """The diagonal of the curve's bounding box: the scale for tolerances."""
+        np = _numpy()
+        pts = self.points(np.linspace(0.0, 1.0, 2001))
+        return float(np.hypot(*(pts.max(axis=0) - pts.min(axis=0))))
+
+
+@dataclass(frozen=True)
+class FourierShape(Shape):
+    """gamma_x(t) = cx[0] + sum_m cx[2m-1] sin(2 pi m t) + cx[2m] cos(2 pi m t), y alike.
+
+    Coefficients of any order: 1 + 2H numbers per axis for H harmonics.
+    """
+
+    cx: tuple[float, ...]
+    cy: tuple[float, ...]
+    name: str = "fourier"
+
+    def __post_init__(self) -> None:
+        for axis, c in (("x", self.cx), ("y", self.cy)):
+            if len(c) < 3 or len(c) % 2 == 0:
+                raise ShapeError(
+                    f"Fourier shape {self.name!r}: {len(c)} coefficients for {axis}; "
+                    "need 1 + 2H (a constant, then a sin and a cos term per harmonic), H >= 1"
+                )
+            if not all(isinstance(v, (int, float)) and math.isfinite(v) for v in c):
+                raise ShapeError(f"Fourier shape {self.name!r}: non-finite coefficient for {axis}")
+        if len(self.cx) != len(self.cy):
+            raise ShapeError(
+                f"Fourier shape {self.name!r}: {len(self.cx)} x coefficients but "
+                f"{len(self.cy)} y coefficients"
+            )
+        if all(v == 0 for v in self.cx[1:] + self.cy[1:]):
+            raise ShapeError(f"Fourier shape {self.name!r} is degenerate: a single point")
+        object.__setattr__(self, "cx", tuple(float(v) for v in self.cx))
+        object.__setattr__(self, "cy", tuple(float(v) for v in self.cy))
+        # gamma'(t) = Re sum_m z_m exp(i 2 pi m t) per axis, z_m = 2 pi m (sin + i cos coeff)
+        harmonics = (len(self.cx) - 1) // 2
+        zx = tuple(
+            TWO_PI * m * complex(self.cx[2 * m - 1], self.cx[2 * m])
+            for m in range(1, harmonics + 1)
+        )
+        zy = tuple(
+            TWO_PI * m * complex(self.cy[2 * m - 1], self.cy[2 * m])
+            for m in range(1, harmonics + 1)
+        )
+        object.__setattr__(self, "_zx", zx)
+        object.__setattr__(self, "_zy", zy)
+        object.__setattr__(self, "_sum_weights", {})
+
+    @property
+    def harmonics(self) -> int:
+        return (len(self.cx) - 1) // 2
+
+    def point(self, t: float) -> tuple[float, float]:
+        x, y = self.cx[0], self.cy[0]
+        for m in range(1, self.harmonics + 1):
+            s, c = math.sin(TWO_PI * m * t), math.cos(TWO_PI * m * t)
+            x += self.cx[2 * m - 1] * s + self.cx[2 * m] * c
+            y += self.cy[2 * m - 1] * s + self.cy[2 * m] * c
+        return x, y
+
+    def tangent(self, t: float) -> tuple[float, float]:
+        dx = dy = 0.0
+        for m, (zx, zy) in enumerate(zip(self._zx, self._zy), start=1):
+            e = cmath.exp(1j * (TWO_PI * m * t))
+            dx += (zx * e).real
+            dy += (zy * e).real
+        return dx, dy
+
+    def tangent_sum(self, t: float, lead: float, step: float, count: int) -> tuple[float, float]:
+        """Closed form: per harmonic the terms form a geometric series in exp(-i 2 pi m step)."""
+        weights = self._sum_weights.get((lead, step, count))
+        if weights is None:
+            weights = self._sum_weights[(lead, step, count)] = self._series(lead, step, count)
+        sx = sy = 0.0
+        for w, wx, wy in weights:
+            e = cmath.exp(1j * (w * t))
+            sx += (wx * e).real
+            sy += (wy * e).real
+        return sx, sy
+
+    def _series(self, lead: float, step: float, count: int) -> tuple:
+        """Per harmonic m: 2 pi m, and z_m exp(i 2 pi m lead) sum_l exp(-i 2 pi m l step)."""
+        out = []
+        for m, (zx, zy) in enumerate(zip(self._zx, self._zy), start=1):
+            q = cmath.exp(-1j * (TWO_PI * m * step))
+            series = complex(count) if abs(1.0 - q) < 1e-12 else q * (1.0 - q**count) / (1.0 - q)
+            shift = cmath.exp(1j * (TWO_PI * m * lead)) * series
+            out.append((TWO_PI * m, zx * shift, zy * shift))
+        return tuple(out)
+
+    def _terms(self, t: Any):
+        np = _numpy()
+        t = np.asarray(t, dtype=float)
+        m = np.arange(1, self.harmonics + 1, dtype=float)
+        angle = TWO_PI * t[..., None] * m
+        return np, m, np.sin(angle), np.cos(angle)
+
+    def points(self, t: Any) -> np.ndarray:
+        np, _, s, c = self._terms(t)
+        cx, cy = np.asarray(self.cx), np.asarray(self.cy)
+        x = cx[0] + s @ cx[1::2] + c @ cx[2::2]
+        y = cy[0] + s @ cy[1::2] + c @ cy[2::2]
+        return np.stack([x, y], axis=-1)
+
+    def tangents(self, t: Any) -> np.ndarray:
+        np, m, s, c = self._terms(t)
+        cx, cy = np.asarray(self.cx), np.asarray(self.cy)
+        w = TWO_PI * m
+        dx = c @ (w * cx[1::2]) - s @ (w * cx[2::2])
+        dy = c @ (w * cy[1::2]) - s @ (w * cy[2::2])
+        return np.stack([dx, dy], axis=-1)
+
+    def spec(self) -> dict[str, Any]:
+        if self.name in FOURIER_COEFFICIENTS and FOURIER_COEFFICIENTS[self.name] == (
+            self.cx,
+            self.cy,
+        ):
+            return {"kind": "builtin", "name": self.name}
+        return {"kind": "fourier", "name": self.name, "cx": list(self.cx), "cy": list(self.cy)}
+
+
+@dataclass(frozen=True)
+class PolylineShape(Shape):
+    """A closed polyline through ``vertices`` (and back to the first), by arc length.
+
+    At a corner gamma' is the one-sided derivative of the segment that starts there.
+    """
+
+    vertices: tuple[tuple[float, float], ...]
+    name: str = "polyline"
+
+    def __post_init__(self) -> None:
+        verts = []
+        for j, p in enumerate(self.vertices):
+            if len(p) != 2:
+                raise ShapeError(
+                    f"polyline {self.name!r}: point {j} has {len(p)} coordinates, not 2"
+                )
+            x, y = float(p[0]), float(p[1])
+            if not (math.isfinite(x) and math.isfinite(y)):
+                raise ShapeError(f"polyline {self.name!r}: point {j} is not finite: {p!r}")
+            if not verts or (x, y) != verts[-1]:  # repeated points add no segment
+                verts.append((x, y))
+        if len(verts) > 1 and verts[-1] == verts[0]:
+            verts.pop()
+        if len(verts) < 3:
+            raise ShapeError(
+                f"polyline {self.name!r} is degenerate: {len(verts)} distinct points, need 3"
+            )
+        x0, y0 = verts[0]
+        if all(
+            abs((x1 - x0) * (y2 - y0) - (x2 - x0) * (y1 - y0)) <= 1e-12
+            for (x1, y1), (x2, y2) in zip(verts[1:], verts[2:])
+        ):
+            raise ShapeError(f"polyline {self.name!r} is degenerate: all points are collinear")
+        lengths = [math.dist(verts[j], verts[(j + 1) % len(verts)]) for j in range(len(verts))]
+        starts = [0.0]
+        for ell in lengths[:-1]:
+            starts.append(starts[-1] + ell)
+        total = starts[-1] + lengths[-1]
+        object.__setattr__(self, "vertices", tuple(verts))
+        # segment j covers t in [starts[j], starts[j+1]) / total
+        object.__setattr__(self, "_starts", tuple(s / total for s in starts))
+        object.__setattr__(self, "_total", total)
+        object.__setattr__(
+            self,
+            "_velocity",
+            tuple(
+                (
+                    total * (verts[(j + 1) % len(verts)][0] - verts[j][0]) / lengths[j],
+                    total * (verts[(j + 1) % len(verts)][1] - verts[j][1]) / lengths[j],
+                )
+                for j in range(len(verts))
+            ),
+        )
+
+    def _segment(self, t: float) -> tuple[int, float]:
+        t = _wrap_t(t)
+        j = bisect.bisect_right(self._starts, t) - 1
+        return j, t - self._starts[j]
+
+    def point(self, t: float) -> tuple[float, float]:
+        j, local = self._segment(t)
+        vx, vy = self._velocity[j]
+        x, y = self.vertices[j]
+        return x + local * vx, y + local * vy
+
+    def tangent(self, t: float) -> tuple[float, float]:
+        return self._velocity[self._segment(t)[0]]
+
+    def _segments(self, t: Any):
+        np = _numpy()
+        t = np.mod(np.asarray(t, dtype=float), 1.0)
+        t = np.where(t >= 1.0, 0.0, t)
+        starts = np.asarray(self._starts)
+        j = np.searchsorted(starts, t, side="right") - 1
+        return np, j, t - starts[j]
+
+    def points(self, t: Any) -> np.ndarray:
+        np, j, local = self._segments(t)
+        return np.asarray(self.vertices)[j] + local[..., None] * np.asarray(self._velocity)[j]
+
+    def tangents(self, t: Any) -> np.ndarray:
+        np, j, _ = self._segments(t)
+        return np.asarray(self._velocity)[j]
+
+    def spec(self) -> dict[str, Any]:
+        builtin = {"square": SQUARE_POINTS, "star": STAR_POINTS}.get(self.name)
+        if builtin is not None and self.vertices == builtin:
+            return {"kind": "builtin", "name": self.name}
+        return {"kind": "polyline", "name": self.name, "points": [list(p) for p in self.vertices]}
+
+
+@dataclass(frozen=True)
+class HeartShape(Shape):
+    """gamma(t) = (sin^3(2 pi t), (cos 2 pi t - cos 4 pi t) / (3 - cos(6 pi t) / 6))."""
+
+    name: str = "heart"
+
+    def point(self, t: float) -> tuple[float, float]:
+        a = TWO_PI * t
+        return math.sin(a) ** 3, (math.cos(a) - math.cos(2 * a)) / (3.0 - math.cos(3 * a) / 6.0)
+
+    def tangent(self, t: float) -> tuple[float, float]:
+        a = TWO_PI * t
+        s = math.sin(a)
+        dx = 3.0 * s * s * math.cos(a) * TWO_PI
+        num = math.cos(a) - math.cos(2 * a)
+        den = 3.0 - math.cos(3 * a) / 6.0
+        dnum = (-s + 2.0 * math.sin(2 * a)) * TWO_PI
+        dden = 0.5 * math.sin(3 * a) * TWO_PI
+        return dx, (dnum * den - num * dden) / (den * den)
+
+    def points(self, t: Any) -> np.ndarray:
+        np = _numpy()
+        a = TWO_PI * np.asarray(t, dtype=float)
+        y = (np.cos(a) - np.cos(2 * a)) / (3.0 - np.cos(3 * a) / 6.0)
+        return np.stack([np.sin(a) ** 3, y], axis=-1)
+
+    def tangents(self, t: Any) -> np.ndarray:
+        np = _numpy()
+        a = TWO_PI * np.asarray(t, dtype=float)
+        s = np.sin(a)
+        dx = 3.0 * s * s * np.cos(a) * TWO_PI
+        num = np.cos(a) - np.cos(2 * a)
+        den = 3.0 - np.cos(3 * a) / 6.0
+        dnum = (-s + 2.0 * np.sin(2 * a)) * TWO_PI
+        dden = 0.5 * np.sin(3 * a) * TWO_PI
+        return np.stack([dx, (dnum * den - num * dden) / (den * den)], axis=-1)
+
+    def spec(self) -> dict[str, Any]:
+        return {"kind": "builtin", "name": "heart"}
+
+
+def builtin_shape(name: str) -> Shape:
+    if name in FOURIER_COEFFICIENTS:
+        cx, cy = FOURIER_COEFFICIENTS[name]
+        return FourierShape(cx, cy, name=name)
+    if name == "square":
+        return PolylineShape(SQUARE_POINTS, name="square")
+    if name == "star":
+        return PolylineShape(STAR_POINTS, name="star")
+    if name == "heart":
+        return HeartShape()
+    raise ShapeError(f"unknown shape {name!r}; built-in shapes are {', '.join(BUILTIN_NAMES)}")
+
+
+def shape_from_spec(spec: dict[str, Any]) -> Shape:
+    """Rebuild a shape from ``Shape.spec()`` (as stored in a run configuration)."""
+    if not isinstance(spec, dict) or "kind" not in spec:
+        raise ShapeError(f"a shape spec is a dict with a 'kind'; got {spec!r}")
+    kind = spec["kind"]
+    name = str(spec.get("name", kind))
+    if kind == "builtin":
+        return builtin_shape(name)
+    if kind == "fourier":
+        return FourierShape(tuple(spec.get("cx", ())), tuple(spec.get("cy", ())), name=name)
+    if kind == "polyline":
+        return PolylineShape(tuple(tuple(p) for p in spec.get("points", ())), name=name)
+    raise ShapeError(f"unknown shape kind {kind!r}; expected builtin, fourier or polyline")
+
+
+def _closed_points(
+    points: Sequence[Sequence[float]], source: str
+) -> tuple[tuple[float, float], ...]:
+    """Check that a user's point list is closed (last point repeats the first)."""
+    if len(points) == 0:
+        raise ShapeError(f"{source}: no points")
+    pts = []
+    for j, p in enumerate(points):
+        try:
+            x, y = (float(v) for v in p)
+        except (TypeError, ValueError) as exc:
+            raise ShapeError(f"{source}: point {j} is not two numbers: {p!r}") from exc
+        if not (math.isfinite(x) and math.isfinite(y)):
+            raise ShapeError(f"{source}: point {j} is not finite: {p!r}")
+        pts.append((x, y))
+    span = max(max(abs(x), abs(y)) for x, y in pts) or 1.0
+    if math.dist(pts[0], pts[-1]) > 1e-9 * span:
+        raise ShapeError(
+            f"{source}: the polyline is not closed: it ends at {pts[-1]} but starts at {pts[0]}; "
+            "repeat the first point at the end to close it"
+        )
+    return tuple(pts)
+
+
+def load_shape(name_or_path: str) -> Shape:
+    """A built-in name, or a file: CSV of x,y rows (a header row is allowed), or JSON.
+
+    A JSON file holds a list of [x, y] points, {"points": [...]}, or Fourier
+    coefficients {"cx": [...], "cy": [...]} of any order. A polyline file must
+    be closed: its last point repeats its first.
+    """
+    if name_or_path in BUILTIN_NAMES:
+        return builtin_shape(name_or_path)
+    path = Path(name_or_path)
+    if not path.is_file():
+        raise ShapeError(
+            f"shape {name_or_path!r} is neither a built-in ({', '.join(BUILTIN_NAMES)}) "
+            "nor an existing file"
+        )
+    name = path.stem
+    text = path.read_text(encoding="utf-8")
+    if path.suffix.lower() == ".json":
+        try:
+            data = json.loads(text)
+        except json.JSONDecodeError as exc:
+            raise ShapeError(f"{path}: not valid JSON: {exc}") from exc
+        if isinstance(data, dict) and ("cx" in data or "cy" in data):
+            return FourierShape(tuple(data.get("cx", ())), tuple(data.get("cy", ())), name=name)
+        if isinstance(data, dict):
+            data = data.get("points", [])
+        if not isinstance(data, list):
+            raise ShapeError(
+                f"{path}: expected a list of points, {{'points': ...}} or {{'cx', 'cy'}}"
+            )
+        return PolylineShape(_closed_points(data, str(path)), name=name)
+    if path.suffix.lower() == ".csv":
+        rows = [r for r in csv.reader(text.splitlines()) if r and any(c.strip() for c in r)]
+        if rows and not _is_number(rows[0][0]):
+            rows = rows[1:]  # header
+        return PolylineShape(_closed_points(rows, str(path)), name=name)
+    raise ShapeError(f"{path}: unknown shape file type {path.suffix!r}; use .csv or .json")
+
+
+def _is_number(text: str) -> bool:
+    try:
+        float(text)
+    except ValueError:
+        return False
+    return True

@@ -1,0 +1,1 @@
+"""Zenoh sessions, key expressions, message records and link emulation."""

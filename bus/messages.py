@@ -1,0 +1,276 @@
+"""Message records of the bus contract (SPEC section 8), msgpack-encoded maps.
+
+Each record has ``to_wire()`` (a plain dict, the msgpack map) and
+``from_wire(dict)`` (validating), and ``encode()`` / ``decode(bytes)`` around
+them. ``decode`` raises MessageError with a short ``reason`` (``decode``,
+``too-large``, ``not-a-map``, ``missing-field``, ``wrong-type``,
+``non-finite``, ``out-of-range``) so that a receiver can drop and count.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Any, TypeVar
+
+import msgpack
+
+from bus.errors import MessageError
+
+MAX_MESSAGE_BYTES = 1 << 20
+MAX_AGENTS = 10_000
+
+Vec = tuple[float, float]
+T = TypeVar("T", bound="Record")
+
+
+def _field(data: dict, name: str) -> Any:
+    try:
+        return data[name]
+    except KeyError:
+        raise MessageError("missing-field", f"no field {name!r}") from None
+
+
+def _int(data: dict, name: str, minimum: int = 0) -> int:
+    value = _field(data, name)
+    if isinstance(value, bool) or not isinstance(value, int):
+        raise MessageError("wrong-type", f"{name!r} must be an integer, got {value!r}")
+    if value < minimum:
+        raise MessageError("out-of-range", f"{name!r} must be >= {minimum}, got {value}")
+    return value
+
+
+def _number(value: Any, name: str) -> float:
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        raise MessageError("wrong-type", f"{name!r} must be a number, got {value!r}")
+    value = float(value)
+    if not math.isfinite(value):
+        raise MessageError("non-finite", f"{name!r} is {value}")
+    return value
+
+
+def _float(data: dict, name: str) -> float:
+    return _number(_field(data, name), name)
+
+
+def _optional_float(data: dict, name: str) -> float | None:
+    value = data.get(name)
+    return None if value is None else _number(value, name)
+
+
+def _vec(value: Any, name: str) -> Vec:
+    if not isinstance(value, (list, tuple)) or len(value) != 2:
+        raise MessageError("wrong-type", f"{name!r} must be [x, y], got {value!r}")
+    return (_number(value[0], name), _number(value[1], name))
+
+
+def _optional_vec(data: dict, name: str) -> Vec | None:
+    value = data.get(name)
+    return None if value is None else _vec(value, name)
+
+
+def _list(data: dict, name: str, length: int | None = None) -> list:
+    value = _field(data, name)
+    if not isinstance(value, (list, tuple)):
+        raise MessageError("wrong-type", f"{name!r} must be a list, got {type(value).__name__}")
+    if len(value) > MAX_AGENTS or (length is not None and len(value) != length):
+        raise MessageError("out-of-range", f"{name!r} has {len(value)} entries")
+    return list(value)
+
+
+def _bool(data: dict, name: str) -> bool:
+    value = _field(data, name)
+    if not isinstance(value, bool):
+        raise MessageError("wrong-type", f"{name!r} must be true or false, got {value!r}")
+    return value
+
+
+def unpack(payload: bytes) -> dict:
+    """msgpack bytes to a map, with the size and type checks every record shares."""
+    if len(payload) > MAX_MESSAGE_BYTES:
+        raise MessageError("too-large", f"{len(payload)} bytes > {MAX_MESSAGE_BYTES}")
+    try:
+        data = msgpack.unpackb(payload, raw=False, strict_map_key=False)
+    except (ValueError, msgpack.ExtraData, msgpack.FormatError, msgpack.StackError) as exc:
+        raise MessageError("decode", f"not msgpack: {exc}") from None
+    if not isinstance(data, dict):
+        raise MessageError("not-a-map", f"payload is a {type(data).__name__}, not a map")
+    return data
+
+
+def pack(data: dict) -> bytes:
+    return msgpack.packb(data, use_bin_type=True)
+
+
+class Record:
+    """Symmetric encode/decode around ``to_wire`` and ``from_wire``."""
+
+    def to_wire(self) -> dict:
+        raise NotImplementedError
+
+    @classmethod
+    def from_wire(cls: type[T], data: dict) -> T:
+        raise NotImplementedError
+
+    def encode(self) -> bytes:
+        return pack(self.to_wire())
+
+    @classmethod
+    def decode(cls: type[T], payload: bytes) -> T:
+        return cls.from_wire(unpack(payload))
+
+
+@dataclass(frozen=True, slots=True)
+class Sensor(Record):
+    """world -> agent i: the relative-position reading of step k, in agent i's body frame."""
+
+    k: int
+    t: float
+    rel: Vec
+    rel_prev: Vec | None
+    heading: float | None
+    phase0: float
+
+    def to_wire(self) -> dict:
+        return {
+            "k": self.k,
+            "t": self.t,
+            "rel": list(self.rel),
+            "rel_prev": None if self.rel_prev is None else list(self.rel_prev),
+            "heading": self.heading,
+            "phase0": self.phase0,
+        }
+
+    @classmethod
+    def from_wire(cls, data: dict) -> Sensor:
+        return cls(
+            k=_int(data, "k"),
+            t=_float(data, "t"),
+            rel=_vec(_field(data, "rel"), "rel"),
+            rel_prev=_optional_vec(data, "rel_prev"),
+            heading=_optional_float(data, "heading"),
+            phase0=_float(data, "phase0"),
+        )
+
+
+@dataclass(frozen=True, slots=True)
+class Command(Record):
+    """agent i -> world: body-frame displacement answering the sensor reading of step k."""
+
+    k: int
+    v: Vec
+
+    def to_wire(self) -> dict:
+        return {"k": self.k, "v": list(self.v)}
+
+    @classmethod
+    def from_wire(cls, data: dict) -> Command:
+        return cls(k=_int(data, "k"), v=_vec(_field(data, "v"), "v"))
+
+
+@dataclass(frozen=True, slots=True)
+class Telemetry(Record):
+    """agent i -> recorder: the controller's internal state at step k (None: not applicable)."""
+
+    k: int
+    tau: float
+    c: float | None = None
+    c_est: float | None = None
+    achievement: float | None = None
+    beta: float | None = None
+    rotated: bool = False
+
+    def to_wire(self) -> dict:
+        return {
+            "k": self.k,
+            "tau": self.tau,
+            "c": self.c,
+            "c_est": self.c_est,
+            "achievement": self.achievement,
+            "beta": self.beta,
+            "rotated": self.rotated,
+        }
+
+    @classmethod
+    def from_wire(cls, data: dict) -> Telemetry:
+        return cls(
+            k=_int(data, "k"),
+            tau=_float(data, "tau"),
+            c=_optional_float(data, "c"),
+            c_est=_optional_float(data, "c_est"),
+            achievement=_optional_float(data, "achievement"),
+            beta=_optional_float(data, "beta"),
+            rotated=_bool(data, "rotated"),
+        )
+
+
+@dataclass(frozen=True, slots=True)
+class WorldState(Record):
+    """world -> recorder: the state at step k, before the step-k commands are applied.
+
+    ``last_cmd[i]`` is the step whose command moved rover i from step k-1 to k
+    (-1: none, it stood still).
+    """
+
+    k: int
+    t: float
+    pos: tuple[Vec, ...]
+    psi: tuple[float, ...]
+    alive: tuple[bool, ...]
+    last_cmd: tuple[int, ...]
+
+    def to_wire(self) -> dict:
+        return {
+            "k": self.k,
+            "t": self.t,
+            "pos": [list(p) for p in self.pos],
+            "psi": list(self.psi),
+            "alive": list(self.alive),
+            "last_cmd": list(self.last_cmd),
+        }
+
+    @classmethod
+    def from_wire(cls, data: dict) -> WorldState:
+        pos = _list(data, "pos")
+        n = len(pos)
+        psi = _list(data, "psi", n)
+        alive = _list(data, "alive", n)
+        last_cmd = data.get("last_cmd", [-1] * n)
+        if not isinstance(last_cmd, (list, tuple)) or len(last_cmd) != n:
+            raise MessageError("wrong-type", f"'last_cmd' must be a list of {n} integers")
+        if not all(isinstance(a, bool) for a in alive):
+            raise MessageError("wrong-type", "'alive' must be a list of booleans")
+        if not all(isinstance(c, int) and not isinstance(c, bool) for c in last_cmd):
+            raise MessageError("wrong-type", "'last_cmd' must be a list of integers")
+        return cls(
+            k=_int(data, "k"),
+            t=_float(data, "t"),
+            pos=tuple(_vec(p, "pos") for p in pos),
+            psi=tuple(_number(a, "psi") for a in psi),
+            alive=tuple(alive),
+            last_cmd=tuple(last_cmd),
+        )
+
+
+@dataclass(frozen=True, slots=True)
+class Event(Record):
+    """any -> recorder: something that happened (an agent lost, a run started or ended)."""
+
+    kind: str
+    k: int
+    agent: int | None = None
+    detail: str = ""
+
+    def to_wire(self) -> dict:
+        return {"kind": self.kind, "k": self.k, "agent": self.agent, "detail": self.detail}
+
+    @classmethod
+    def from_wire(cls, data: dict) -> Event:
+        kind = _field(data, "kind")
+        detail = data.get("detail", "")
+        agent = data.get("agent")
+        if not isinstance(kind, str) or not isinstance(detail, str):
+            raise MessageError("wrong-type", "'kind' and 'detail' must be strings")
+        if agent is not None and (isinstance(agent, bool) or not isinstance(agent, int)):
+            raise MessageError("wrong-type", f"'agent' must be an integer or nil, got {agent!r}")
+        return cls(kind=kind, k=_int(data, "k", minimum=-1), agent=agent, detail=detail)

@@ -1,0 +1,1 @@
+"""MCAP run logs: writing, reading, replay, and the Fréchet evaluator."""

@@ -1,0 +1,1 @@
+"""The emulated world: rover kinematics, relative-position sensors, the step clock."""
