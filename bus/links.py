@@ -1,0 +1,411 @@
+"""Link emulation (SPEC section 9): latency, jitter and dropout per agent and direction.
+
+Pure code, no Zenoh. The fate of a message is a pure function of
+(seed, agent, direction, k), so every process and every run agrees on it.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import heapq
+import itertools
+import json
+import math
+import operator
+import struct
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from bus.errors import BusError
+
+DIRECTIONS = ("down", "up")
+PARAM_FIELDS = ("latency", "jitter", "dropout")
+
+_DIRECTION_INDEX = {"down": 0, "up": 1}
+_MASK53 = (1 << 53) - 1
+_TWO_POW_M53 = 2.0**-53  # 53 random bits * 2**-53 is uniform on [0, 1), never 1.0
+_PACK = struct.Struct("<QBQ").pack
+
+
+class LinkError(BusError, ValueError):
+    """A bad link parameter, table, file or query."""
+
+
+def _finite(name: str, value: object) -> float:
+    if isinstance(value, bool) or not isinstance(value, int | float):
+        raise LinkError(f"{name} must be a number, got {value!r}")
+    out = float(value)
+    if not math.isfinite(out):
+        raise LinkError(f"{name} must be finite, got {value!r}")
+    return out
+
+
+@dataclass(frozen=True)
+class LinkParams:
+    """One link: delay = max(0, latency + jitter * u), u ~ U[-1, 1); dropped w.p. dropout."""
+
+    latency: float = 0.0
+    jitter: float = 0.0
+    dropout: float = 0.0
+
+    def __post_init__(self) -> None:
+        for name in ("latency", "jitter"):
+            value = _finite(name, getattr(self, name))
+            if value < 0.0:
+                raise LinkError(f"{name} must be >= 0 seconds, got {value!r}")
+            object.__setattr__(self, name, value)
+        dropout = _finite("dropout", self.dropout)
+        if not 0.0 <= dropout <= 1.0:
+            raise LinkError(f"dropout must be a probability in [0, 1], got {dropout!r}")
+        object.__setattr__(self, "dropout", dropout)
+
+    @property
+    def is_ideal(self) -> bool:
+        """True when the link neither delays nor drops."""
+        return self.latency == 0.0 and self.jitter == 0.0 and self.dropout == 0.0
+
+    def to_wire(self) -> dict[str, float]:
+        """A plain dict {"latency", "jitter", "dropout"}."""
+        return {"latency": self.latency, "jitter": self.jitter, "dropout": self.dropout}
+
+
+def _params(where: str, values: Mapping[str, Any]) -> LinkParams:
+    """LinkParams from ``values``, with ``where`` (agent, direction) in any error."""
+    try:
+        return LinkParams(**values)
+    except LinkError as exc:
+        raise LinkError(f"{where}: {exc}") from None
+
+
+def _check_fields(where: str, spec: object, allowed: Sequence[str]) -> Mapping[str, Any]:
+    if not isinstance(spec, Mapping):
+        raise LinkError(f"{where} must be an object, got {spec!r}")
+    unknown = sorted(str(key) for key in spec if key not in allowed)
+    if unknown:
+        raise LinkError(f"{where}: unknown keys {unknown}; allowed: {list(allowed)}")
+    return spec
+
+
+def _check_n_agents(n_agents: int) -> int:
+    if isinstance(n_agents, bool) or not isinstance(n_agents, int) or n_agents < 1:
+        raise LinkError(f"n_agents must be an int >= 1, got {n_agents!r}")
+    return n_agents
+
+
+def _per_agent(name: str, value: object, n_agents: int) -> tuple[object, ...]:
+    if isinstance(value, str) or not isinstance(value, Sequence):
+        return (value,) * n_agents
+    if len(value) != n_agents:
+        raise LinkError(
+            f"{name}: per-agent list has {len(value)} values, expected n_agents = {n_agents}"
+        )
+    return tuple(value)
+
+
+@dataclass(frozen=True)
+class LinkTable:
+    """Per-agent links: ``down`` (sensor, world -> agent) and ``up`` (cmd, agent -> world)."""
+
+    down: tuple[LinkParams, ...]
+    up: tuple[LinkParams, ...]
+
+    def __post_init__(self) -> None:
+        for direction in DIRECTIONS:
+            links = getattr(self, direction)
+            if isinstance(links, str) or not isinstance(links, Sequence):
+                raise LinkError(f"{direction} must be a sequence of LinkParams, got {links!r}")
+            links = tuple(links)
+            for agent, params in enumerate(links):
+                if not isinstance(params, LinkParams):
+                    raise LinkError(f"{direction}[{agent}] must be a LinkParams, got {params!r}")
+            object.__setattr__(self, direction, links)
+        if not self.down:
+            raise LinkError("down must hold one LinkParams per agent, got none")
+        if len(self.down) != len(self.up):
+            raise LinkError(
+                f"down and up must have one entry per agent, got {len(self.down)} and "
+                f"{len(self.up)}"
+            )
+
+    @property
+    def n_agents(self) -> int:
+        """Number of agents."""
+        return len(self.down)
+
+    @property
+    def is_ideal(self) -> bool:
+        """True when no link delays or drops anything."""
+        return all(p.is_ideal for p in self.down) and all(p.is_ideal for p in self.up)
+
+    def link(self, agent: int, direction: str) -> LinkParams:
+        """The parameters of one link."""
+        if direction not in _DIRECTION_INDEX:
+            raise LinkError(f"direction must be 'down' or 'up', got {direction!r}")
+        links = getattr(self, direction)
+        if isinstance(agent, bool) or not isinstance(agent, int) or not 0 <= agent < len(links):
+            raise LinkError(f"agent must be an int in [0, {len(links)}), got {agent!r}")
+        return links[agent]
+
+    @classmethod
+    def uniform(cls, n_agents: int, params: LinkParams | None = None) -> LinkTable:
+        """Every link of every agent with the same ``params`` (ideal by default)."""
+        n = _check_n_agents(n_agents)
+        p = LinkParams() if params is None else params
+        return cls(down=(p,) * n, up=(p,) * n)
+
+    @classmethod
+    def from_options(
+        cls,
+        n_agents: int,
+        latency: float | Sequence[float] = 0.0,
+        jitter: float | Sequence[float] = 0.0,
+        dropout: float | Sequence[float] = 0.0,
+    ) -> LinkTable:
+        """From command-line style options, each a number or one number per agent.
+
+        The same parameters apply to both directions.
+        """
+        n = _check_n_agents(n_agents)
+        columns = {
+            "latency": _per_agent("latency", latency, n),
+            "jitter": _per_agent("jitter", jitter, n),
+            "dropout": _per_agent("dropout", dropout, n),
+        }
+        links = tuple(
+            _params(f"agent {i}", {name: col[i] for name, col in columns.items()}) for i in range(n)
+        )
+        return cls(down=links, up=links)
+
+    @classmethod
+    def from_spec(cls, spec: Mapping[str, Any], n_agents: int) -> LinkTable:
+        """From the parsed link file (see ``from_file``)."""
+        n = _check_n_agents(n_agents)
+        spec = _check_fields("link spec", spec, ("default", "down", "up", "agents"))
+        default = dict(_check_fields("default", spec.get("default", {}), PARAM_FIELDS))
+        per_dir = {
+            d: {**default, **_check_fields(d, spec.get(d, {}), PARAM_FIELDS)} for d in DIRECTIONS
+        }
+        agents = spec.get("agents", {})
+        if not isinstance(agents, Mapping):
+            raise LinkError(f"agents must be an object keyed by agent index, got {agents!r}")
+        overrides: dict[int, Mapping[str, Any]] = {}
+        for key, entry in agents.items():
+            index = _agent_index(key, n)
+            overrides[index] = _check_fields(f"agents.{key}", entry, (*PARAM_FIELDS, *DIRECTIONS))
+        tables: dict[str, list[LinkParams]] = {d: [] for d in DIRECTIONS}
+        for i in range(n):
+            entry = overrides.get(i, {})
+            general = {f: entry[f] for f in PARAM_FIELDS if f in entry}
+            for d in DIRECTIONS:
+                specific = _check_fields(f"agents.{i}.{d}", entry.get(d, {}), PARAM_FIELDS)
+                merged = {**per_dir[d], **general, **specific}
+                tables[d].append(_params(f"agent {i} {d}", merged))
+        return cls(down=tuple(tables["down"]), up=tuple(tables["up"]))
+
+    @classmethod
+    def from_file(cls, path: str | Path, n_agents: int) -> LinkTable:
+        """From a JSON file; every key optional, the more specific wins.
+
+        ``{"default": P, "down": P, "up": P, "agents": {"3": {"latency": ..,
+        "down": P, "up": P}}}`` where P holds any of latency, jitter, dropout.
+        Precedence, least to most specific: default, down/up, agents.i, agents.i.down/up.
+        """
+        try:
+            text = Path(path).read_text(encoding="utf-8")
+        except OSError as exc:
+            raise LinkError(f"link file {str(path)!r} cannot be read: {exc}") from exc
+        try:
+            spec = json.loads(text)
+        except json.JSONDecodeError as exc:
+            raise LinkError(f"link file {str(path)!r} is not valid JSON: {exc}") from exc
+        try:
+            return cls.from_spec(spec, n_agents)
+        except LinkError as exc:
+            raise LinkError(f"link file {str(path)!r}: {exc}") from None
+
+    def to_wire(self) -> dict[str, list[dict[str, float]]]:
+        """A JSON/msgpack-serialisable dict {"down": [P, ...], "up": [P, ...]}."""
+        return {d: [p.to_wire() for p in getattr(self, d)] for d in DIRECTIONS}
+
+    @classmethod
+    def from_wire(cls, wire: Mapping[str, Any]) -> LinkTable:
+        """Inverse of ``to_wire``."""
+        wire = _check_fields("link table", wire, DIRECTIONS)
+        tables = {}
+        for d in DIRECTIONS:
+            entries = wire.get(d)
+            if isinstance(entries, str | bytes) or not isinstance(entries, Sequence):
+                raise LinkError(f"link table {d} must be a list, got {entries!r}")
+            tables[d] = tuple(
+                _params(f"agent {i} {d}", _check_fields(f"{d}[{i}]", e, PARAM_FIELDS))
+                for i, e in enumerate(entries)
+            )
+        return cls(down=tables["down"], up=tables["up"])
+
+
+def _agent_index(key: object, n_agents: int) -> int:
+    text = str(key)
+    if not text.isdecimal() or str(int(text)) != text:
+        raise LinkError(f"agents: key must be an agent index such as '3', got {key!r}")
+    index = int(text)
+    if index >= n_agents:
+        raise LinkError(f"agents: index {index} out of range for n_agents = {n_agents}")
+    return index
+
+
+def parse_per_agent(text: str) -> float | tuple[float, ...]:
+    """Parse a command-line value: "0.1" -> 0.1, "0.1,0.2,0.0" -> (0.1, 0.2, 0.0)."""
+    if not isinstance(text, str):
+        raise LinkError(f"expected a number or comma-separated numbers, got {text!r}")
+    items = text.split(",")
+    values = []
+    for position, item in enumerate(items):
+        try:
+            value = float(item)
+        except ValueError:
+            raise LinkError(
+                f"expected a number or comma-separated numbers, got {text!r} "
+                f"(item {position}: {item.strip()!r})"
+            ) from None
+        if not math.isfinite(value):
+            raise LinkError(f"values must be finite, got {item.strip()!r} in {text!r}")
+        values.append(value)
+    return values[0] if len(values) == 1 else tuple(values)
+
+
+def _seed_bytes(seed: int) -> bytes:
+    if isinstance(seed, bool) or not isinstance(seed, int):
+        raise LinkError(f"seed must be an int, got {seed!r}")
+    length = seed.bit_length() // 8 + 1
+    return b"cp-link/v1/" + seed.to_bytes(length, "little", signed=True)
+
+
+class LinkEmulator:
+    """The fate of each message on each link: stateless, seeded, order-independent.
+
+    bits = blake2b-128(b"cp-link/v1/" + seed as little-endian signed bytes
+    + struct "<QBQ" (agent, 0 down | 1 up, k)) read little-endian; dropped when
+    (bits & (2**53 - 1)) * 2**-53 < dropout; u = 2 * ((bits >> 64) & (2**53 - 1)) * 2**-53 - 1.
+    Links with no jitter and no dropout return their latency without hashing.
+    """
+
+    def __init__(self, table: LinkTable, seed: int) -> None:
+        if not isinstance(table, LinkTable):
+            raise LinkError(f"table must be a LinkTable, got {table!r}")
+        self._table = table
+        self._seed = seed
+        self._base = hashlib.blake2b(_seed_bytes(seed), digest_size=16)
+        # per direction: per agent (latency, jitter, dropout, needs_hash)
+        self._links = tuple(
+            tuple(
+                (p.latency, p.jitter, p.dropout, p.jitter > 0.0 or p.dropout > 0.0)
+                for p in getattr(table, d)
+            )
+            for d in DIRECTIONS
+        )
+
+    @property
+    def table(self) -> LinkTable:
+        """The link table."""
+        return self._table
+
+    @property
+    def seed(self) -> int:
+        """The seed."""
+        return self._seed
+
+    def fate(self, agent: int, direction: str, k: int) -> float | None:
+        """Delay in seconds of the step-``k`` message on the link, or None if dropped."""
+        if type(agent) is not int or type(k) is not int:
+            agent, k = self._ints(agent, direction, k)
+        try:
+            d = _DIRECTION_INDEX[direction]
+            latency, jitter, dropout, needs_hash = self._links[d][agent]
+        except (KeyError, IndexError, TypeError):
+            raise self._bad_query(agent, direction, k) from None
+        if agent < 0 or k < 0:
+            raise self._bad_query(agent, direction, k)
+        if not needs_hash:
+            return latency
+        h = self._base.copy()
+        try:
+            h.update(_PACK(agent, d, k))
+        except struct.error:
+            raise self._bad_query(agent, direction, k) from None
+        bits = int.from_bytes(h.digest(), "little")
+        if dropout > 0.0 and (bits & _MASK53) * _TWO_POW_M53 < dropout:
+            return None
+        if jitter == 0.0:
+            return latency
+        u = 2.0 * ((bits >> 64) & _MASK53) * _TWO_POW_M53 - 1.0
+        delay = latency + jitter * u
+        return delay if delay > 0.0 else 0.0
+
+    def arrival_step(self, agent: int, direction: str, k: int, dt: float) -> int | None:
+        """Lockstep arrival: k + floor(delay / dt), or None if dropped."""
+        if (
+            isinstance(dt, bool)
+            or not isinstance(dt, int | float)
+            or not (math.isfinite(dt) and dt > 0.0)
+        ):
+            raise LinkError(f"dt must be a finite number > 0, got {dt!r}")
+        delay = self.fate(agent, direction, k)
+        if delay is None:
+            return None
+        return k + steps_of(delay, dt)
+
+    def _ints(self, agent: object, direction: object, k: object) -> tuple[int, int]:
+        """Accept integer-like agent and k (numpy ints); reject bools, floats and the rest."""
+        try:
+            if isinstance(agent, bool) or isinstance(k, bool):
+                raise TypeError
+            return operator.index(agent), operator.index(k)
+        except TypeError:
+            raise self._bad_query(agent, direction, k) from None
+
+    def _bad_query(self, agent: object, direction: object, k: object) -> LinkError:
+        if direction not in _DIRECTION_INDEX:
+            return LinkError(f"direction must be 'down' or 'up', got {direction!r}")
+        n = self._table.n_agents
+        if isinstance(agent, bool) or not isinstance(agent, int) or not 0 <= agent < n:
+            return LinkError(f"agent must be an int in [0, {n}), got {agent!r}")
+        return LinkError(f"k must be an int in [0, 2**64), got {k!r}")
+
+
+def steps_of(delay: float, dt: float) -> int:
+    """floor(delay / dt), robust to floating error at exact multiples (0.1 / 0.05 -> 2)."""
+    q = delay / dt
+    n = round(q)
+    if abs(q - n) <= 1e-9 * max(1.0, abs(q)):
+        return int(n)
+    return math.floor(q)
+
+
+class DelayQueue:
+    """Items due at wall-clock times; ties leave in push order."""
+
+    def __init__(self) -> None:
+        self._heap: list[tuple[float, int, Any]] = []
+        self._counter = itertools.count()
+
+    def push(self, due: float, item: Any) -> None:
+        """Queue ``item`` for time ``due``."""
+        if isinstance(due, bool) or not isinstance(due, int | float) or not math.isfinite(due):
+            raise LinkError(f"due must be a finite number, got {due!r}")
+        heapq.heappush(self._heap, (float(due), next(self._counter), item))
+
+    def pop_due(self, now: float) -> list[Any]:
+        """Remove and return the items due at or before ``now``, in due order."""
+        heap, out = self._heap, []
+        while heap and heap[0][0] <= now:
+            out.append(heapq.heappop(heap)[2])
+        return out
+
+    def next_due(self) -> float | None:
+        """The earliest due time, or None when empty."""
+        return self._heap[0][0] if self._heap else None
+
+    def __len__(self) -> int:
+        return len(self._heap)

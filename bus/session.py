@@ -1,0 +1,213 @@
+"""Opening Zenoh sessions from a small typed configuration.
+
+The pure part (``BusConfig``, ``config_entries``) decides which Zenoh settings to
+apply; the thin shell (``zenoh_config``, ``open_session``) applies them.
+A star topology is what scales on this machine (see ZENOH-NOTES.md): the world
+is the hub (``hub_config``), agents and the recorder are spokes (``spoke_config``).
+"""
+
+from __future__ import annotations
+
+import json
+import re
+import socket
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import zenoh
+
+from bus.errors import BusError
+
+#: A ``ZENOH_RUNTIME`` value that launchers may put into a child's environment:
+#: +10-15% throughput and half the threads per process (measured, ZENOH-NOTES.md).
+#: Nothing here sets it; it must be in the environment before zenoh starts its runtime.
+LEAN_RUNTIME = (
+    "(rx:(handover:app),net:(handover:app),acc:(handover:app),"
+    "app:(worker_threads:1),tx:(worker_threads:1))"
+)
+
+MODES = ("peer", "client")
+IP_PROTOCOLS = frozenset({"tcp", "udp", "tls", "quic", "ws"})
+PATH_PROTOCOLS = frozenset({"unixsock-stream", "unixpipe", "serial"})
+
+_HOST_PORT_RE = re.compile(r"(?P<host>\[[0-9A-Fa-f:.%a-zA-Z]+\]|[A-Za-z0-9_.-]+):(?P<port>[0-9]+)")
+
+
+class BusConfigError(BusError, ValueError):
+    """A BusConfig field with a bad value."""
+
+
+class SessionError(BusError):
+    """Zenoh refused the configuration or could not open the session."""
+
+
+def check_endpoint(endpoint: str, *, listening: bool = False) -> str:
+    """Return ``endpoint`` if it looks like ``proto/host:port`` (or ``proto/path``).
+
+    Port 0 (any free port) is accepted only for a listening endpoint.
+    Zenoh's ``?metadata`` and ``#config`` suffixes are allowed.
+    """
+    if not isinstance(endpoint, str):
+        raise BusConfigError(f"endpoint must be a string, got {endpoint!r}")
+    proto, sep, rest = endpoint.partition("/")
+    address = re.split(r"[?#]", rest, maxsplit=1)[0]
+    if not sep or not address:
+        raise BusConfigError(f"endpoint must look like 'proto/host:port', got {endpoint!r}")
+    if proto in PATH_PROTOCOLS:
+        return endpoint
+    if proto not in IP_PROTOCOLS:
+        known = sorted(IP_PROTOCOLS | PATH_PROTOCOLS)
+        raise BusConfigError(f"endpoint protocol must be one of {known}, got {endpoint!r}")
+    match = _HOST_PORT_RE.fullmatch(address)
+    if match is None:
+        raise BusConfigError(f"endpoint must look like '{proto}/host:port', got {endpoint!r}")
+    port = int(match["port"])
+    if not (0 if listening else 1) <= port <= 65535:
+        raise BusConfigError(f"endpoint port out of range in {endpoint!r}")
+    return endpoint
+
+
+def _endpoints(field: str, value: object, *, listening: bool) -> tuple[str, ...]:
+    if isinstance(value, str) or not isinstance(value, Sequence):
+        raise BusConfigError(f"{field} must be a sequence of endpoint strings, got {value!r}")
+    out = []
+    for item in value:
+        try:
+            out.append(check_endpoint(item, listening=listening))
+        except BusConfigError as exc:
+            raise BusConfigError(f"{field}: {exc}") from None
+    return tuple(out)
+
+
+@dataclass(frozen=True)
+class BusConfig:
+    """How to open a Zenoh session.
+
+    Without ``config_file`` every field is applied to Zenoh's defaults (so an empty
+    ``listen`` means: listen nowhere). With ``config_file`` the file is loaded first
+    and only fields that differ from their defaults are applied on top of it, except
+    the two scouting switches, which are always applied (multicast scouting stays
+    off unless asked for here).
+    """
+
+    mode: str = "peer"
+    listen: tuple[str, ...] = ()
+    connect: tuple[str, ...] = ()
+    config_file: str | None = None
+    multicast_scouting: bool = False
+    gossip: bool = False
+
+    def __post_init__(self) -> None:
+        if self.mode not in MODES:
+            raise BusConfigError(f"mode must be one of {list(MODES)}, got {self.mode!r}")
+        object.__setattr__(self, "listen", _endpoints("listen", self.listen, listening=True))
+        object.__setattr__(self, "connect", _endpoints("connect", self.connect, listening=False))
+        if self.config_file is not None and (
+            not isinstance(self.config_file, str) or not self.config_file
+        ):
+            raise BusConfigError(
+                f"config_file must be a non-empty path or None, got {self.config_file!r}"
+            )
+        for field in ("multicast_scouting", "gossip"):
+            value = getattr(self, field)
+            if not isinstance(value, bool):
+                raise BusConfigError(f"{field} must be a bool, got {value!r}")
+        if (
+            self.mode == "client"
+            and not self.connect
+            and self.config_file is None
+            and not self.multicast_scouting
+        ):
+            raise BusConfigError(
+                "connect must name an endpoint in client mode (no config_file, no scouting), got ()"
+            )
+
+
+_DEFAULT = BusConfig()
+
+
+def config_entries(cfg: BusConfig) -> list[tuple[str, str]]:
+    """The (key, JSON5 value) pairs to insert into the Zenoh config, in order."""
+    on_file = cfg.config_file is not None
+    entries = [
+        ("scouting/multicast/enabled", json.dumps(cfg.multicast_scouting)),
+        ("scouting/gossip/enabled", json.dumps(cfg.gossip)),
+    ]
+    if not on_file or cfg.mode != _DEFAULT.mode:
+        entries.append(("mode", json.dumps(cfg.mode)))
+    if not on_file or cfg.listen:
+        entries.append(("listen/endpoints", json.dumps(list(cfg.listen))))
+    if not on_file or cfg.connect:
+        entries.append(("connect/endpoints", json.dumps(list(cfg.connect))))
+    return entries
+
+
+def zenoh_config(cfg: BusConfig) -> zenoh.Config:
+    """Build the ``zenoh.Config`` for ``cfg``; raise SessionError if Zenoh refuses it."""
+    try:
+        conf = zenoh.Config.from_file(cfg.config_file) if cfg.config_file else zenoh.Config()
+    except zenoh.ZError as exc:
+        raise SessionError(f"config_file {cfg.config_file!r} cannot be loaded: {exc}") from exc
+    for key, value in config_entries(cfg):
+        try:
+            conf.insert_json5(key, value)
+        except zenoh.ZError as exc:
+            raise SessionError(f"zenoh refused {key} = {value}: {exc}") from exc
+    return conf
+
+
+def open_session(cfg: BusConfig) -> zenoh.Session:
+    """Open a Zenoh session; use it as ``with open_session(cfg) as session:``.
+
+    Always close it (``with`` does): a process that exits with a callback
+    subscriber still declared hangs.
+    """
+    conf = zenoh_config(cfg)
+    try:
+        return zenoh.open(conf)
+    except zenoh.ZError as exc:
+        raise SessionError(f"cannot open zenoh session ({cfg}): {exc}") from exc
+
+
+def _check_port(port: int, *, listening: bool) -> int:
+    low = 0 if listening else 1
+    if isinstance(port, bool) or not isinstance(port, int) or not low <= port <= 65535:
+        raise BusConfigError(f"port must be an int in [{low}, 65535], got {port!r}")
+    return port
+
+
+def _host(host: str) -> str:
+    if not isinstance(host, str) or not host:
+        raise BusConfigError(f"host must be a non-empty string, got {host!r}")
+    return f"[{host}]" if ":" in host and not host.startswith("[") else host
+
+
+def hub_config(port: int, host: str = "127.0.0.1") -> BusConfig:
+    """The hub of the star (the world): a peer listening on ``tcp/host:port``."""
+    return BusConfig(
+        mode="peer", listen=(f"tcp/{_host(host)}:{_check_port(port, listening=True)}",)
+    )
+
+
+def spoke_config(port: int, host: str = "127.0.0.1", mode: str = "peer") -> BusConfig:
+    """A spoke of the star (agent, recorder): listens nowhere, connects to the hub.
+
+    The hub forwards a peer spoke's messages to clients but not to other peer
+    spokes (measured, zenoh 1.10.2, hub in peer or router mode alike). So a spoke
+    that must hear other spokes, such as the recorder (agents' telemetry, events,
+    liveliness tokens), must use ``mode="client"``; a client raises at open if the
+    hub is not listening yet, where a peer opens after about 0.5 s and keeps retrying.
+    """
+    return BusConfig(
+        mode=mode,
+        listen=(),
+        connect=(f"tcp/{_host(host)}:{_check_port(port, listening=False)}",),
+        gossip=False,
+    )
+
+
+def free_tcp_port(host: str = "127.0.0.1") -> int:
+    """A TCP port that was free on ``host`` a moment ago (another process may take it)."""
+    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as sock:
+        sock.bind((host, 0))
+        return sock.getsockname()[1]
