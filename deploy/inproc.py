@@ -20,6 +20,7 @@ from bus.messages import Event
 from bus.runconfig import RunConfig
 from recorder.log import LogWriter
 from world.engine import LockstepEngine
+from world.model import WorldModel
 
 
 @dataclass
@@ -44,8 +45,17 @@ def _ns(seconds: float) -> int:
     return round(seconds * 1e9)
 
 
-def run_inproc(config: RunConfig, out: str | Path, *, progress: bool = False) -> RunSummary:
-    """Run ``config`` for ``config.steps`` steps and write its log to ``out``."""
+def run_inproc(
+    config: RunConfig,
+    out: str | Path,
+    *,
+    model: WorldModel | None = None,
+    progress: bool = False,
+) -> RunSummary:
+    """Run ``config`` for ``config.steps`` steps and write its log to ``out``.
+
+    ``model`` replaces the initial world of ``config`` (e.g. a rotated one).
+    """
     start = time.perf_counter()
     clock = time.perf_counter
     shape = shape_from_spec(config.shape)
@@ -54,7 +64,7 @@ def run_inproc(config: RunConfig, out: str | Path, *, progress: bool = False) ->
         create_controller(controller_config, shape, rng=agent_rng(config.seed, i))
         for i in range(config.n_agents)
     ]
-    engine = LockstepEngine(config)
+    engine = LockstepEngine(config, model)
     run = config.run_id
     sensor_keys = [keys.sensor(run, i) for i in range(config.n_agents)]
     cmd_keys = [keys.cmd(run, i) for i in range(config.n_agents)]

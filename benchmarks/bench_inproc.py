@@ -1,0 +1,88 @@
+"""Speed of the in-process runner: agent-steps per second and where the time goes.
+
+    python benchmarks/bench_inproc.py [--steps 1000]
+
+Prints, for N = 3, 10, 30, 100 and both methods, the agent-steps per second of
+``run_inproc`` (log written) and the split between controllers, world model
+and log; then the bar of the core issue: the whole process of
+``deploy/run_swarm.py --inproc`` (start-up and log included) at N = 30 over
+3000 steps must reach 20,000 agent-steps per second. Exits 1 if it does not.
+"""
+
+from __future__ import annotations
+
+import argparse
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+from bus.runconfig import RunConfig
+from deploy.inproc import run_inproc
+
+ROOT = Path(__file__).resolve().parents[1]
+BAR = 20_000
+
+
+def in_process(steps: int, out: Path) -> None:
+    print(f"run_inproc, {steps} steps, log written")
+    print(
+        f"{'method':>6} {'N':>4} {'agent-steps/s':>14} {'controllers':>12} {'world':>7} {'log':>7}"
+    )
+    for method in (1, 2):
+        for n in (3, 10, 30, 100):
+            cfg = RunConfig(
+                run_id="bench", n_agents=n, method=method, beta="achievement-decrease", steps=steps
+            )
+            s = run_inproc(cfg, out)
+            t = s.times
+            print(
+                f"{method:>6} {n:>4} {s.agent_steps / t.total:>14,.0f} "
+                f"{t.controllers / t.total:>12.0%} {t.world / t.total:>7.0%} "
+                f"{t.log / t.total:>7.0%}"
+            )
+
+
+def whole_process(out: Path) -> bool:
+    print("\nwhole process: python deploy/run_swarm.py --inproc --agents 30 --steps 3000")
+    ok = True
+    for method in (1, 2):
+        cmd = [
+            sys.executable,
+            str(ROOT / "deploy" / "run_swarm.py"),
+            "--inproc",
+            "--agents",
+            "30",
+            "--steps",
+            "3000",
+            "--method",
+            str(method),
+            "--beta",
+            "achievement-decrease",
+            "--no-progress",
+            "--out",
+            str(out),
+        ]
+        start = time.perf_counter()
+        subprocess.run(cmd, check=True, capture_output=True)
+        seconds = time.perf_counter() - start
+        rate = 30 * 3000 / seconds
+        verdict = "ok" if rate >= BAR else f"BELOW the bar of {BAR:,}"
+        ok &= rate >= BAR
+        print(f"  method {method}: {seconds:.2f} s, {rate:,.0f} agent-steps/s ({verdict})")
+    return ok
+
+
+def main() -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--steps", type=int, default=1000)
+    args = parser.parse_args()
+    with tempfile.TemporaryDirectory() as tmp:
+        out = Path(tmp) / "bench.mcap"
+        in_process(args.steps, out)
+        return 0 if whole_process(out) else 1
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,129 @@
+import math
+
+import numpy as np
+import pytest
+
+from bus.links import LinkTable
+from bus.messages import Command
+from bus.runconfig import RunConfig
+from world.engine import LockstepEngine
+from world.errors import WorldError
+from world.model import WorldModel, draw_frames, initial_positions
+
+
+def test_initial_circle_and_frames():
+    pos = initial_positions(4)
+    assert np.allclose(pos, [[15, 0], [0, 15], [-15, 0], [0, -15]], atol=1e-12)
+    psi = draw_frames(1000, seed=3, frame_spread=0.5)
+    assert psi.min() >= -0.5 and psi.max() < 0.5 and psi.std() > 0.25
+    assert np.array_equal(psi, draw_frames(1000, seed=3, frame_spread=0.5))
+    assert not np.array_equal(psi, draw_frames(1000, seed=4, frame_spread=0.5))
+    assert np.array_equal(draw_frames(5, seed=1, frame_spread=0.0), np.zeros(5))
+
+
+def test_sensor_reports_body_frame_vectors_to_the_predecessor():
+    psi = np.array([0.3, -1.2, 2.0])
+    pos = np.array([[0.0, 0.0], [2.0, 1.0], [-1.0, 3.0]])
+    model = WorldModel(pos, psi, with_heading=True)
+    first = model.observe(0)
+    assert all(r.rel_prev is None for r in first)
+    for i, r in enumerate(first):
+        c, s = math.cos(psi[i]), math.sin(psi[i])
+        world = pos[(i + 1) % 3] - pos[i]
+        assert np.allclose([c * r.rel[0] - s * r.rel[1], s * r.rel[0] + c * r.rel[1]], world)
+        assert r.heading == psi[i]
+    model.apply(np.array([[1.0, 0.0], [0.0, 0.0], [0.0, 0.0]]))
+    # rover 0 moved by R(psi_0) (1, 0)
+    assert np.allclose(model.positions[0], [math.cos(0.3), math.sin(0.3)])
+    second = model.observe(1)
+    # rel_prev(1) = x_n(0) - x_i(1) in the body frame, for rover 2 whose predecessor moved
+    c, s = math.cos(psi[2]), math.sin(psi[2])
+    back = pos[0] - model.positions[2]
+    assert np.allclose(second[2].rel_prev, [c * back[0] + s * back[1], -s * back[0] + c * back[1]])
+    assert WorldModel(pos, psi, with_heading=False).observe(0)[0].heading is None
+
+
+def test_world_rejects_bad_geometry():
+    with pytest.raises(WorldError, match="shape"):
+        WorldModel(np.zeros((3, 3)), np.zeros(3), with_heading=True)
+    with pytest.raises(WorldError, match="finite"):
+        WorldModel(np.full((3, 2), np.nan), np.zeros(3), with_heading=True)
+
+
+def run_engine(engine, steps, answer=lambda i, r: Command(k=r.k, v=(1.0, 0.0))):
+    """Every agent answers every reading at once; returns (readings per step, positions)."""
+    got, positions = [], []
+    for k in range(steps):
+        positions.append(engine.model.positions.copy())
+        readings = engine.readings(k)
+        got.append(readings)
+        for i, r in readings:
+            engine.command(i, answer(i, r), k)
+        engine.advance(k)
+    return got, np.array(positions)
+
+
+def test_ideal_links_deliver_every_step_and_apply_at_once():
+    engine = LockstepEngine(RunConfig(n_agents=3, frame_spread=0.0, steps=5))
+    got, pos = run_engine(engine, 5)
+    assert [[(i, r.k) for i, r in g] for g in got] == [[(i, k) for i in range(3)] for k in range(5)]
+    assert np.allclose(pos[1] - pos[0], [[1, 0]] * 3)
+    assert engine.state(5).last_cmd == (4, 4, 4)
+
+
+def test_latency_delays_readings_and_commands_by_whole_steps():
+    links = LinkTable.from_options(3, latency=0.1).to_wire()  # 2 steps of 0.05 s each way
+    engine = LockstepEngine(RunConfig(n_agents=3, frame_spread=0.0, links=links))
+    got, pos = run_engine(engine, 8)
+    assert [len(g) for g in got] == [0, 0, 3, 3, 3, 3, 3, 3]
+    assert all(r.k == k - 2 for k, g in enumerate(got) for _, r in g)
+    # reading 0 arrives at step 2, its command at step 4: the rovers first move from 4 to 5
+    moved = np.abs(np.diff(pos, axis=0)).sum(axis=(1, 2)) > 0
+    assert moved.tolist() == [False, False, False, False, True, True, True]
+    assert engine.state(8).last_cmd == (3, 3, 3)
+
+
+def test_dropout_is_deterministic_and_the_watchdog_stops_rovers():
+    cfg = RunConfig(
+        n_agents=3, frame_spread=0.0, links=LinkTable.from_options(3, dropout=0.5).to_wire(), seed=9
+    )
+    a, _ = run_engine(LockstepEngine(cfg), 200)
+    b, _ = run_engine(LockstepEngine(cfg), 200)
+    assert [[(i, r.k) for i, r in g] for g in a] == [[(i, r.k) for i, r in g] for g in b]
+    delivered = sum(len(g) for g in a) / 600
+    assert 0.4 < delivered < 0.6
+    # everything dropped: no rover ever moves
+    dead = RunConfig(n_agents=3, links=LinkTable.from_options(3, dropout=1.0).to_wire())
+    _, pos = run_engine(LockstepEngine(dead), 20)
+    assert np.array_equal(pos[0], pos[-1])
+
+
+def test_watchdog_stops_a_rover_after_cmd_timeout():
+    cfg = RunConfig(n_agents=3, frame_spread=0.0, cmd_timeout=0.2)  # 4 steps of 0.05 s
+    engine = LockstepEngine(cfg)
+    run_engine(engine, 1)  # one command each, then silence
+    positions = []
+    for k in range(1, 10):
+        engine.readings(k)
+        engine.advance(k)
+        positions.append(engine.model.positions[0, 0])
+    steps_moved = int(np.sum(np.diff([15.0 + 1.0] + positions) > 0))
+    assert steps_moved == 4  # k = 1..4 still within 0.2 s of the command that arrived at 0
+
+
+def test_lost_rover_stops_and_gets_no_readings():
+    engine = LockstepEngine(RunConfig(n_agents=3, frame_spread=0.0))
+    run_engine(engine, 2)
+    engine.lose(1)
+    got, pos = run_engine(engine, 3)
+    assert all(i != 1 for g in got for i, _ in g)
+    assert np.array_equal(pos[0][1], pos[-1][1])
+    assert engine.state(5).alive == (True, False, True)
+
+
+def test_commands_from_the_future_and_stale_ones_are_ignored():
+    engine = LockstepEngine(RunConfig(n_agents=3, frame_spread=0.0))
+    engine.readings(0)
+    engine.command(0, Command(k=5, v=(9.0, 9.0)), 0)  # answers a reading not yet sent
+    engine.advance(0)
+    assert engine.state(1).last_cmd == (-1, -1, -1)
