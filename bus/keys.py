@@ -157,3 +157,13 @@ def _parse_agent(text: str, bad: KeyExprError) -> int:
     if _AGENT_RE.fullmatch(text) is None:
         raise bad
     return int(text)
+
+
+def recorder_token(run: str) -> str:
+    """The recorder's liveliness token: ``swarm/<run>/alive/recorder``."""
+    return f"{PREFIX}/{check_run(run)}/alive/recorder"
+
+
+def agent_cmds(run: str) -> str:
+    """Every agent's command key: ``swarm/<run>/agent/*/cmd`` (what the world subscribes to)."""
+    return f"{PREFIX}/{check_run(run)}/agent/*/cmd"

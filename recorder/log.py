@@ -19,15 +19,14 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import IO
 
-import msgpack
 import numpy as np
 from mcap.exceptions import McapError
 from mcap.records import Channel, Message, Metadata
 from mcap.stream_reader import StreamReader
 
 from bus import keys
-from bus.errors import BusError
-from bus.messages import Telemetry, WorldState
+from bus.errors import BusError, MessageError
+from bus.messages import Telemetry, WorldState, unpack
 from bus.runconfig import RunConfig
 from recorder.errors import LogError
 from recorder.mcap_writer import FastWriter
@@ -93,7 +92,10 @@ class LogWriter:
         self._writer.add_message(channel, log_time, payload, publish, sequence)
         self.count += 1
         if topic == self._state_topic:
-            state = json.dumps(msgpack.unpackb(payload)).encode()
+            try:  # the JSON copy is for viewing; a malformed state is logged as it came
+                state = json.dumps(unpack(payload)).encode()
+            except (MessageError, TypeError, ValueError):
+                return
             self._writer.add_message(self._state_json, log_time, state, publish, sequence)
 
     def flush(self) -> None:

@@ -1,4 +1,4 @@
-"""The lockstep world, without a transport (SPEC sections 8 and 9).
+"""The world's step logic, without a transport (SPEC sections 8 and 9).
 
 ``LockstepEngine`` decides, step by step, which sensor readings reach which
 agent, which commands reach the world, and what every rover does: it applies
@@ -38,18 +38,22 @@ class LockstepEngine:
         self._command: list[Command | None] = [None] * n  # freshest command arrived
         self._arrived_at = [-math.inf] * n  # step at which that command arrived
         self._last_cmd = [-1] * n
-        # steps without a command after which a rover stops
-        self._watchdog_steps = config.cmd_timeout / config.dt
+        # time without a command after which a rover stops: steps, or seconds in realtime
+        realtime = config.clock == "realtime"
+        self._watchdog = config.cmd_timeout if realtime else config.cmd_timeout / config.dt
 
     @property
     def n_agents(self) -> int:
         return self.model.n_agents
 
-    def state(self, k: int) -> WorldState:
-        """The state at step k, before the step-k commands are applied."""
+    def state(self, k: int, t: float | None = None) -> WorldState:
+        """The state at step k, before the step-k commands are applied.
+
+        ``t`` is the emulated time k * dt unless given (realtime: seconds since start).
+        """
         return WorldState(
             k=k,
-            t=k * self.model.dt,
+            t=k * self.model.dt if t is None else t,
             pos=tuple(map(tuple, self.model.positions.tolist())),
             psi=tuple(self.model.psi.tolist()),
             alive=tuple(self.alive),
@@ -86,19 +90,28 @@ class LockstepEngine:
 
     def command(self, agent: int, cmd: Command, k: int) -> None:
         """Agent ``agent`` sent ``cmd`` at step k; it arrives now or later, or never."""
-        if not self.alive[agent] or cmd.k > k:
-            return
+        if cmd.k > k:
+            return  # answers a reading not sent yet
         if self.links is None:
-            arrival = k
-        else:
-            lagged = self.links.arrival_step(agent, "up", cmd.k, self.model.dt)
-            if lagged is None:
-                return
-            arrival = k + (lagged - cmd.k)
-        self._pending_up[agent].append((arrival, cmd))
+            self.deliver(agent, cmd, k)
+            return
+        lagged = self.links.arrival_step(agent, "up", cmd.k, self.model.dt)
+        if lagged is not None:
+            self.deliver(agent, cmd, k + (lagged - cmd.k))
 
-    def advance(self, k: int) -> None:
-        """Apply, for every rover, the freshest command arrived by step k; go to k + 1."""
+    def deliver(self, agent: int, cmd: Command, arrival: float) -> None:
+        """``cmd`` reaches the world at ``arrival`` (a step, or seconds in realtime)."""
+        if self.alive[agent]:
+            self._pending_up[agent].append((arrival, cmd))
+
+    def advance(self, k: int, now: float | None = None) -> None:
+        """Apply, for every rover, the freshest command arrived by ``now``; go to step k + 1.
+
+        ``now`` is step k in lockstep; in realtime it is the wall-clock time in
+        seconds, and arrivals and the watchdog are in seconds too.
+        """
+        if now is None:
+            now = k
         n = self.n_agents
         u = np.zeros((n, 2))
         for i in range(n):
@@ -106,18 +119,14 @@ class LockstepEngine:
             if pending:
                 keep = []
                 for arrival, cmd in pending:
-                    if arrival > k:
+                    if arrival > now:
                         keep.append((arrival, cmd))
                     elif self._command[i] is None or cmd.k > self._command[i].k:
                         self._command[i] = cmd
                         self._arrived_at[i] = arrival
                 self._pending_up[i] = keep
             cmd = self._command[i]
-            if (
-                self.alive[i]
-                and cmd is not None
-                and k - self._arrived_at[i] <= self._watchdog_steps
-            ):
+            if self.alive[i] and cmd is not None and now - self._arrived_at[i] <= self._watchdog:
                 u[i] = cmd.v
                 self._last_cmd[i] = cmd.k
             else:

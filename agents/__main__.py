@@ -1,0 +1,36 @@
+"""python -m agents --id I --run RUN --connect ENDPOINT [--config FILE]: one agent node."""
+
+import argparse
+import sys
+
+from agents.node import AgentNodeConfig, run
+from bus.errors import BusError
+from bus.shell import add_bus_options, bus_config, read_config_file
+
+
+def parse(argv: list[str] | None = None) -> AgentNodeConfig:
+    parser = argparse.ArgumentParser(prog="python -m agents", description=__doc__)
+    parser.add_argument("--id", type=int, required=True, help="this agent's index i")
+    parser.add_argument("--run", required=True, help="the run id of the key expressions")
+    parser.add_argument("--config", default=None, metavar="FILE",
+                        help="the run configuration (JSON); default: ask the world")
+    parser.add_argument("--wait", type=float, default=30.0,
+                        help="seconds to wait for the bus and the world (default 30)")
+    add_bus_options(parser, mode="client")
+    args = parser.parse_args(argv)
+    if args.id < 0:
+        parser.error(f"--id must be >= 0, got {args.id}")
+    if not args.wait > 0:
+        parser.error(f"--wait must be > 0, got {args.wait}")
+    try:
+        run_config = read_config_file(args.config) if args.config else None
+    except BusError as exc:
+        parser.error(str(exc))
+    if run_config is not None and run_config.run_id != args.run:
+        parser.error(f"--run {args.run!r} but the configuration is of run {run_config.run_id!r}")
+    return AgentNodeConfig(agent=args.id, run=args.run, bus=bus_config(parser, args),
+                           run_config=run_config, wait=args.wait)
+
+
+if __name__ == "__main__":
+    sys.exit(run(parse()))

@@ -1,0 +1,290 @@
+"""The world node: the emulated rovers on the bus (SPEC sections 8 and 9).
+
+It is the hub of the star: it listens, holds the world's liveliness token,
+answers ``world/run``, waits until every agent (and the recorder) is there,
+then steps the world. In ``lockstep`` it publishes the readings of step k,
+waits for the commands that answer them (at most ``step_timeout``),
+integrates, and goes on. In ``realtime`` it ticks at ``rate`` Hz by the wall
+clock and applies whatever commands have arrived. An agent whose token goes
+away, or that misses the step timeout, is lost: an event is published and
+its rover stops; the rest run on.
+
+    python -m world --config run.json --listen tcp/127.0.0.1:7447
+"""
+
+from __future__ import annotations
+
+import threading
+import time
+from dataclasses import dataclass
+
+import zenoh
+
+from bus import keys
+from bus.errors import BusError, MessageError
+from bus.messages import Command, Event
+from bus.runconfig import RunConfig
+from bus.session import BusConfig, open_session
+from bus.shell import DropCounts, StopFlag, encode_run_config, log, reliable_publisher
+from world.engine import LockstepEngine
+from world.realtime import RealtimeClock
+
+NAME = "world"
+
+
+@dataclass(frozen=True)
+class WorldNodeConfig:
+    run_config: RunConfig
+    bus: BusConfig
+    ready_timeout: float = 30.0  # seconds to wait for every agent before step 0
+    wait_for_recorder: bool = True
+    progress: bool = True  # print "step k/K" lines on stdout for the launcher
+
+
+class Inbox:
+    """Commands and agent losses, filled by Zenoh's threads, taken by the step loop."""
+
+    def __init__(self, n_agents: int) -> None:
+        self.n_agents = n_agents
+        self.commands: list[list[tuple[float, Command]]] = [[] for _ in range(n_agents)]
+        self.present: set[int] = set()
+        self.gone: set[int] = set()
+        self.recorder = False
+        self.drops = DropCounts()
+        self.changed = threading.Condition()
+
+    def on_command(self, sample: zenoh.Sample) -> None:
+        received = time.monotonic()
+        try:
+            info = keys.parse(str(sample.key_expr))
+            if info.kind != "cmd" or info.agent is None or info.agent >= self.n_agents:
+                raise MessageError("bad-key", str(sample.key_expr))
+            command = Command.decode(sample.payload.to_bytes())
+        except MessageError as exc:
+            self.drops.add(exc.reason)
+            return
+        except BusError:
+            self.drops.add("bad-key")
+            return
+        with self.changed:
+            self.commands[info.agent].append((received, command))
+            self.changed.notify_all()
+
+    def on_agent_token(self, sample: zenoh.Sample) -> None:
+        try:
+            agent = keys.parse(str(sample.key_expr)).agent
+        except BusError:
+            return
+        if agent is None or agent >= self.n_agents:
+            return
+        with self.changed:
+            if sample.kind == zenoh.SampleKind.PUT:
+                self.present.add(agent)
+            else:
+                self.present.discard(agent)
+                self.gone.add(agent)
+            self.changed.notify_all()
+
+    def on_recorder_token(self, sample: zenoh.Sample) -> None:
+        with self.changed:
+            self.recorder = sample.kind == zenoh.SampleKind.PUT
+            self.changed.notify_all()
+
+    def take(self, agent: int) -> list[tuple[float, Command]]:
+        """Remove and return what agent ``agent`` sent (call under ``changed``)."""
+        taken, self.commands[agent] = self.commands[agent], []
+        return taken
+
+
+class WorldNode:
+    def __init__(self, cfg: WorldNodeConfig, session: zenoh.Session, stop: StopFlag) -> None:
+        self.cfg = cfg
+        self.config = cfg.run_config
+        self.session = session
+        self.stop = stop
+        run = self.config.run_id
+        self.inbox = Inbox(self.config.n_agents)
+        self.state_pub = reliable_publisher(session, keys.world_state(run))
+        self.event_pub = reliable_publisher(session, keys.event(run))
+        self.sensor_pubs = [
+            reliable_publisher(session, keys.sensor(run, i)) for i in range(self.config.n_agents)
+        ]
+        self.engine = LockstepEngine(self.config)
+        self.lost: set[int] = set()
+        self._last_progress = 0.0
+        self.final_time: float | None = None  # realtime: the wall-clock time of the last tick
+
+    def event(self, kind: str, k: int, agent: int | None = None, detail: str = "") -> None:
+        self.event_pub.put(Event(kind=kind, k=k, agent=agent, detail=detail).encode())
+        if agent is not None:
+            log(NAME, f"step {k}: {kind} agent {agent} {detail}")
+
+    def wait_until_ready(self) -> bool:
+        deadline = time.monotonic() + self.cfg.ready_timeout
+        inbox = self.inbox
+        with inbox.changed:
+            while not self.stop.is_set():
+                agents_in = len(inbox.present) == self.config.n_agents
+                if agents_in and (inbox.recorder or not self.cfg.wait_for_recorder):
+                    return True
+                left = deadline - time.monotonic()
+                if left <= 0:
+                    missing = sorted(set(range(self.config.n_agents)) - inbox.present)
+                    log(NAME, f"not ready after {self.cfg.ready_timeout:g} s: agents {missing} "
+                              f"missing, recorder {'in' if inbox.recorder else 'missing'}")
+                    return False
+                inbox.changed.wait(min(left, 0.2))
+        return False
+
+    def lose(self, agent: int, k: int, kind: str, detail: str) -> None:
+        if agent not in self.lost:
+            self.lost.add(agent)
+            self.engine.lose(agent)
+            self.event(kind, k, agent, detail)
+
+    def progress(self, k: int, force: bool = False) -> None:
+        now = time.monotonic()
+        if self.cfg.progress and (force or now - self._last_progress > 0.25):
+            self._last_progress = now
+            print(f"step {k}/{self.config.steps}", flush=True)
+
+    def lose_departed(self, k: int) -> None:
+        """Agents whose liveliness token went away since the last look."""
+        with self.inbox.changed:
+            gone, self.inbox.gone = self.inbox.gone, set()
+        for agent in sorted(gone):
+            self.lose(agent, k, "agent-lost", "liveliness token gone")
+
+    def lockstep(self) -> None:
+        engine, inbox = self.engine, self.inbox
+        step_timeout = self.config.step_timeout
+        for k in range(self.config.steps):
+            if self.stop.is_set():
+                return
+            self.lose_departed(k)
+            self.state_pub.put(engine.state(k).encode())
+            expected: dict[int, int] = {}
+            for agent, reading in engine.readings(k):
+                self.sensor_pubs[agent].put(reading.encode())
+                expected[agent] = reading.k
+            deadline = time.monotonic() + step_timeout
+            answered: dict[int, Command] = {}
+            with inbox.changed:
+                while True:
+                    for agent, want in expected.items():
+                        if agent not in answered:
+                            for _, cmd in inbox.take(agent):
+                                if cmd.k == want:
+                                    answered[agent] = cmd
+                    waiting = [a for a in expected if a not in answered and a not in inbox.gone]
+                    left = deadline - time.monotonic()
+                    if not waiting or left <= 0 or self.stop.is_set():
+                        break
+                    inbox.changed.wait(left)
+            self.lose_departed(k)
+            for agent in sorted(expected):
+                if agent in answered:
+                    engine.command(agent, answered[agent], k)
+                elif agent not in self.lost:
+                    self.lose(agent, k, "agent-timeout",
+                              f"no command for step {expected[agent]} within {step_timeout:g} s")
+            engine.advance(k)
+            self.progress(k)
+
+    def realtime(self) -> None:
+        """Tick k at t0 + k / rate: apply what has arrived (x(k-1) -> x(k)), publish step k."""
+        clock = RealtimeClock(self.config, self.engine)
+        period = 1.0 / self.config.rate
+        t0 = time.monotonic()
+        for k in range(self.config.steps + 1):
+            self._sleep_releasing_readings(clock, t0 + k * period)
+            if self.stop.is_set():
+                return
+            now = time.monotonic()
+            if k > 0:
+                with self.inbox.changed:
+                    arrived = [(a, self.inbox.take(a)) for a in range(self.config.n_agents)]
+                for agent, commands in arrived:
+                    for received, cmd in commands:
+                        clock.command(agent, cmd, received)
+                clock.advance(k - 1, now)
+            if k == self.config.steps:
+                self.final_time = now - t0
+                return
+            self.lose_departed(k)
+            self.state_pub.put(self.engine.state(k, t=now - t0).encode())
+            for agent, reading in clock.readings(k, now):
+                self.sensor_pubs[agent].put(reading.encode())
+            self.progress(k)
+
+    def _sleep_releasing_readings(self, clock: RealtimeClock, until: float) -> None:
+        """Sleep until ``until``, publishing delayed readings as they fall due."""
+        while True:
+            due = clock.next_reading_due()
+            wake = until if due is None else min(due, until)
+            left = wake - time.monotonic()
+            if left > 0:
+                time.sleep(left)
+            if due is None or due > until:
+                return
+            for agent, reading in clock.due_readings(time.monotonic()):
+                self.sensor_pubs[agent].put(reading.encode())
+
+    def run(self) -> int:
+        if not self.wait_until_ready():
+            return 1
+        print("ready", flush=True)
+        self.session.put(keys.world_run(self.config.run_id), encode_run_config(self.config))
+        self.event("run-start", 0, detail=self.config.clock)
+        if self.config.clock == "lockstep":
+            self.lockstep()
+        else:
+            self.realtime()
+        steps = self.config.steps
+        self.state_pub.put(self.engine.state(steps, t=self.final_time).encode())
+        stopped = " (stopped)" if self.stop.is_set() else ""
+        self.event("run-end", steps, detail=f"lost {sorted(self.lost)}{stopped}")
+        if self.inbox.drops.total:
+            self.event("world-drops", steps, detail=str(self.inbox.drops))
+        self.progress(steps, force=True)
+        log(NAME, f"run {self.config.run_id} ended{stopped}; lost agents {sorted(self.lost)}; "
+                  f"dropped messages: {self.inbox.drops}; cpu {time.process_time():.2f} s")
+        return 0
+
+    def wait_for_recorder_to_finish(self, timeout: float) -> None:
+        deadline = time.monotonic() + timeout
+        with self.inbox.changed:
+            while self.inbox.recorder and time.monotonic() < deadline:
+                self.inbox.changed.wait(deadline - time.monotonic())
+
+
+def main(cfg: WorldNodeConfig) -> int:
+    stop = StopFlag.install()
+    run = cfg.run_config.run_id
+    with open_session(cfg.bus) as session:
+        node = WorldNode(cfg, session, stop)
+        inbox = node.inbox
+        config_payload = encode_run_config(cfg.run_config)
+        queryable = session.declare_queryable(
+            keys.world_run(run), lambda query: query.reply(keys.world_run(run), config_payload)
+        )
+        subscribers = [
+            session.declare_subscriber(keys.agent_cmds(run), inbox.on_command),
+            session.liveliness().declare_subscriber(
+                keys.agent_tokens(run), inbox.on_agent_token, history=True
+            ),
+            session.liveliness().declare_subscriber(
+                keys.recorder_token(run), inbox.on_recorder_token, history=True
+            ),
+        ]
+        token = session.liveliness().declare_token(keys.world_token(run))
+        try:
+            status = node.run()
+            if status == 0:
+                node.wait_for_recorder_to_finish(timeout=5.0)
+        finally:
+            token.undeclare()
+            for sub in subscribers:
+                sub.undeclare()
+            queryable.undeclare()
+    return status
