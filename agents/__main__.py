@@ -12,10 +12,18 @@ def parse(argv: list[str] | None = None) -> AgentNodeConfig:
     parser = argparse.ArgumentParser(prog="python -m agents", description=__doc__)
     parser.add_argument("--id", type=int, required=True, help="this agent's index i")
     parser.add_argument("--run", required=True, help="the run id of the key expressions")
-    parser.add_argument("--config", default=None, metavar="FILE",
-                        help="the run configuration (JSON); default: ask the world")
-    parser.add_argument("--wait", type=float, default=30.0,
-                        help="seconds to wait for the bus and the world (default 30)")
+    parser.add_argument(
+        "--config",
+        default=None,
+        metavar="FILE",
+        help="the run configuration (JSON); default: ask the world",
+    )
+    parser.add_argument(
+        "--wait",
+        type=float,
+        default=30.0,
+        help="seconds to wait for the bus and the world (default 30)",
+    )
     add_bus_options(parser, mode="client")
     args = parser.parse_args(argv)
     if args.id < 0:
@@ -28,8 +36,13 @@ def parse(argv: list[str] | None = None) -> AgentNodeConfig:
         parser.error(str(exc))
     if run_config is not None and run_config.run_id != args.run:
         parser.error(f"--run {args.run!r} but the configuration is of run {run_config.run_id!r}")
-    return AgentNodeConfig(agent=args.id, run=args.run, bus=bus_config(parser, args),
-                           run_config=run_config, wait=args.wait)
+    return AgentNodeConfig(
+        agent=args.id,
+        run=args.run,
+        bus=bus_config(parser, args),
+        run_config=run_config,
+        wait=args.wait,
+    )
 
 
 if __name__ == "__main__":

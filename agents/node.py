@@ -120,12 +120,16 @@ def main(cfg: AgentNodeConfig) -> int:
         if loop.drops.total:
             session.put(
                 keys.event(cfg.run),
-                Event(kind="agent-drops", k=loop.last_k, agent=cfg.agent,
-                      detail=str(loop.drops)).encode(),
+                Event(
+                    kind="agent-drops", k=loop.last_k, agent=cfg.agent, detail=str(loop.drops)
+                ).encode(),
             )
         token.undeclare()
-    log(name, f"answered {loop.answered} readings, last k = {loop.last_k}; dropped: {loop.drops}; "
-             f"cpu {time.process_time():.2f} s")
+    log(
+        name,
+        f"answered {loop.answered} readings, last k = {loop.last_k}; dropped: {loop.drops}; "
+        f"cpu {time.process_time():.2f} s",
+    )
     return 0
 
 

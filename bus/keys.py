@@ -163,7 +163,3 @@ def recorder_token(run: str) -> str:
     """The recorder's liveliness token: ``swarm/<run>/alive/recorder``."""
     return f"{PREFIX}/{check_run(run)}/alive/recorder"
 
-
-def agent_cmds(run: str) -> str:
-    """Every agent's command key: ``swarm/<run>/agent/*/cmd`` (what the world subscribes to)."""
-    return f"{PREFIX}/{check_run(run)}/agent/*/cmd"

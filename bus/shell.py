@@ -82,7 +82,9 @@ class DropCounts:
 def reliable_publisher(session: zenoh.Session, key: str) -> zenoh.Publisher:
     """A publisher that blocks rather than drops when the link is congested."""
     return session.declare_publisher(
-        key, congestion_control=zenoh.CongestionControl.BLOCK, reliability=zenoh.Reliability.RELIABLE
+        key,
+        congestion_control=zenoh.CongestionControl.BLOCK,
+        reliability=zenoh.Reliability.RELIABLE,
     )
 
 
@@ -139,13 +141,27 @@ def log(name: str, text: str) -> None:
 def add_bus_options(parser: argparse.ArgumentParser, *, mode: str) -> None:
     """--connect, --listen, --mode and --zenoh-config, for every node's command line."""
     group = parser.add_argument_group("bus")
-    group.add_argument("--connect", action="append", default=None, metavar="ENDPOINT",
-                       help="an endpoint to connect to, e.g. tcp/127.0.0.1:7447 (repeatable)")
-    group.add_argument("--listen", action="append", default=None, metavar="ENDPOINT",
-                       help="an endpoint to listen on (repeatable)")
+    group.add_argument(
+        "--connect",
+        action="append",
+        default=None,
+        metavar="ENDPOINT",
+        help="an endpoint to connect to, e.g. tcp/127.0.0.1:7447 (repeatable)",
+    )
+    group.add_argument(
+        "--listen",
+        action="append",
+        default=None,
+        metavar="ENDPOINT",
+        help="an endpoint to listen on (repeatable)",
+    )
     group.add_argument("--mode", choices=("peer", "client"), default=mode)
-    group.add_argument("--zenoh-config", default=None, metavar="FILE",
-                       help="a Zenoh JSON5 configuration, applied first")
+    group.add_argument(
+        "--zenoh-config",
+        default=None,
+        metavar="FILE",
+        help="a Zenoh JSON5 configuration, applied first",
+    )
 
 
 def bus_config(parser: argparse.ArgumentParser, args: argparse.Namespace) -> BusConfig:

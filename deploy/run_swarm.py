@@ -21,23 +21,46 @@ def build_parser() -> argparse.ArgumentParser:
         description="Cyclic-pursuit swarm: N agent processes, the world and the recorder on "
         "Zenoh (or, with --inproc, everything in this process).",
     )
-    parser.add_argument("--inproc", action="store_true",
-                        help="run every controller and the world in this process, no bus")
+    parser.add_argument(
+        "--inproc",
+        action="store_true",
+        help="run every controller and the world in this process, no bus",
+    )
     add_run_options(parser)
     swarm = parser.add_argument_group("swarm")
     swarm.add_argument("--clock", choices=CLOCKS, default="lockstep")
     swarm.add_argument("--rate", type=float, default=20.0, help="realtime ticks per second")
     for name, unit in (("latency", "seconds"), ("jitter", "seconds"), ("dropout", "probability")):
-        swarm.add_argument(f"--{name}", default="0", metavar="X|X0,X1,...",
-                           help=f"{unit}, for every agent link or one per agent (default 0)")
-    swarm.add_argument("--link-config", type=Path, default=None, metavar="FILE",
-                       help="per-link latency/jitter/dropout (JSON); overrides the three above")
-    swarm.add_argument("--step-timeout", type=float, default=1.0,
-                       help="lockstep: seconds to wait for an agent's command (default 1)")
-    swarm.add_argument("--endpoint", default=None,
-                       help="where the world listens (default tcp/127.0.0.1:<free port>)")
-    swarm.add_argument("--ready-timeout", type=float, default=30.0,
-                       help="seconds to wait for every process before step 0")
+        swarm.add_argument(
+            f"--{name}",
+            default="0",
+            metavar="X|X0,X1,...",
+            help=f"{unit}, for every agent link or one per agent (default 0)",
+        )
+    swarm.add_argument(
+        "--link-config",
+        type=Path,
+        default=None,
+        metavar="FILE",
+        help="per-link latency/jitter/dropout (JSON); overrides the three above",
+    )
+    swarm.add_argument(
+        "--step-timeout",
+        type=float,
+        default=1.0,
+        help="lockstep: seconds to wait for an agent's command (default 1)",
+    )
+    swarm.add_argument(
+        "--endpoint",
+        default=None,
+        help="where the world listens (default tcp/127.0.0.1:<free port>)",
+    )
+    swarm.add_argument(
+        "--ready-timeout",
+        type=float,
+        default=30.0,
+        help="seconds to wait for every process before step 0",
+    )
     return parser
 
 
@@ -83,21 +106,29 @@ def main(argv: list[str] | None = None) -> int:
             parser.error("--inproc runs lockstep only; drop --clock realtime")
         summary = run_inproc(config, out, progress=not args.no_progress)
         rate = summary.agent_steps / summary.times.total
-        print(f"{summary.steps} steps, {config.n_agents} agents, "
-              f"{rate:,.0f} agent-steps/s; log: {summary.path}")
+        print(
+            f"{summary.steps} steps, {config.n_agents} agents, "
+            f"{rate:,.0f} agent-steps/s; log: {summary.path}"
+        )
         return 0
-    result = run_swarm(config, out, SwarmOptions(endpoint=args.endpoint,
-                                                 ready_timeout=args.ready_timeout,
-                                                 progress=not args.no_progress))
+    result = run_swarm(
+        config,
+        out,
+        SwarmOptions(
+            endpoint=args.endpoint, ready_timeout=args.ready_timeout, progress=not args.no_progress
+        ),
+    )
     failed = {n: c for n, c in result.statuses.items() if c not in (0, None)}
     state = "interrupted" if result.interrupted else "done"
     ready = f"ready in {result.ready_seconds:.2f} s" if result.ready_seconds else "never ready"
-    rate = (f", {config.steps / result.run_seconds:,.0f} steps/s"
-            if result.run_seconds and not result.interrupted else "")
+    rate = (
+        f", {config.steps / result.run_seconds:,.0f} steps/s"
+        if result.run_seconds and not result.interrupted
+        else ""
+    )
     print(f"{state}: {config.n_agents} agents, {ready}{rate}; log: {result.path}")
     if failed:
-        print(f"processes that failed: {failed}; their output is in {result.logs}",
-              file=sys.stderr)
+        print(f"processes that failed: {failed}; their output is in {result.logs}", file=sys.stderr)
     return 0 if result.world_status == 0 and not result.interrupted else 1
 
 

@@ -90,16 +90,38 @@ class Swarm:
         cfg = str(self.config_file)
         world = self._start(
             "world",
-            ["-m", "world", "--config", cfg, "--listen", self.endpoint,
-             "--ready-timeout", str(self.options.ready_timeout)],
+            [
+                "-m",
+                "world",
+                "--config",
+                cfg,
+                "--listen",
+                self.endpoint,
+                "--ready-timeout",
+                str(self.options.ready_timeout),
+            ],
             stdout_pipe=True,
         )
-        self._start("recorder", ["-m", "recorder", "--config", cfg, "--connect", self.endpoint,
-                                 "--out", str(self.out)])
+        self._start(
+            "recorder",
+            ["-m", "recorder", "--config", cfg, "--connect", self.endpoint, "--out", str(self.out)],
+        )
         for i in range(self.config.n_agents):
-            self._start(f"agent-{i}", ["-m", "agents", "--id", str(i), "--run",
-                                       self.config.run_id, "--config", cfg,
-                                       "--connect", self.endpoint])
+            self._start(
+                f"agent-{i}",
+                [
+                    "-m",
+                    "agents",
+                    "--id",
+                    str(i),
+                    "--run",
+                    self.config.run_id,
+                    "--config",
+                    cfg,
+                    "--connect",
+                    self.endpoint,
+                ],
+            )
         return world
 
     def stop(self, timeout: float) -> dict[str, int | None]:
@@ -141,7 +163,9 @@ def _wait(process: subprocess.Popen, timeout: float) -> None:
         pass
 
 
-def run_swarm(config: RunConfig, out: str | Path, options: SwarmOptions | None = None) -> SwarmResult:
+def run_swarm(
+    config: RunConfig, out: str | Path, options: SwarmOptions | None = None
+) -> SwarmResult:
     """Run ``config`` as a swarm of OS processes; the log is written to ``out``."""
     options = options or SwarmOptions()
     launched = time.monotonic()

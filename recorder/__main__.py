@@ -13,8 +13,9 @@ def parse(argv: list[str] | None = None) -> RecorderNodeConfig:
     parser = argparse.ArgumentParser(prog="python -m recorder", description=__doc__)
     parser.add_argument("--config", required=True, metavar="FILE", help="the run configuration")
     parser.add_argument("--out", required=True, type=Path, help="the MCAP log to write")
-    parser.add_argument("--flush-interval", type=float, default=1.0,
-                        help="seconds between flushes (at most 1)")
+    parser.add_argument(
+        "--flush-interval", type=float, default=1.0, help="seconds between flushes (at most 1)"
+    )
     add_bus_options(parser, mode="client")
     args = parser.parse_args(argv)
     if not 0 < args.flush_interval <= 1.0:
@@ -23,8 +24,12 @@ def parse(argv: list[str] | None = None) -> RecorderNodeConfig:
         run_config = read_config_file(args.config)
     except BusError as exc:
         parser.error(str(exc))
-    return RecorderNodeConfig(run_config=run_config, bus=bus_config(parser, args), out=args.out,
-                              flush_interval=args.flush_interval)
+    return RecorderNodeConfig(
+        run_config=run_config,
+        bus=bus_config(parser, args),
+        out=args.out,
+        flush_interval=args.flush_interval,
+    )
 
 
 if __name__ == "__main__":

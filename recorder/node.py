@@ -11,7 +11,6 @@ gone quiet, or on SIGINT or SIGTERM.
 
 from __future__ import annotations
 
-import queue
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -27,6 +26,8 @@ from bus.shell import StopFlag, log, open_when_ready
 from recorder.log import LogWriter
 
 NAME = "recorder"
+CHANNEL_CAPACITY = 1 << 16  # full: Zenoh waits (reliable, nothing lost)
+IDLE_SLEEP = 0.001
 
 
 @dataclass(frozen=True)
@@ -42,42 +43,40 @@ class RecorderNodeConfig:
 def main(cfg: RecorderNodeConfig) -> int:
     stop = StopFlag.install()
     run = cfg.run_config.run_id
-    inbox: queue.SimpleQueue[tuple[str, int, bytes]] = queue.SimpleQueue()
     end_key = keys.event(run)
-
-    def on_sample(sample: zenoh.Sample) -> None:
-        inbox.put((str(sample.key_expr), time.time_ns(), sample.payload.to_bytes()))
-
     with open_when_ready(cfg.bus, cfg.wait) as session, LogWriter(cfg.out, cfg.run_config) as out:
-        subscriber = session.declare_subscriber(keys.everything(run), on_sample)
+        # a channel, not a callback: the loop takes samples in its own thread, no GIL hand-over
+        subscriber = session.declare_subscriber(
+            keys.everything(run), zenoh.handlers.FifoChannel(CHANNEL_CAPACITY)
+        )
         token = session.liveliness().declare_token(keys.recorder_token(run))
         last_flush = time.monotonic()
-        ended_at: float | None = None
+        ended_at: float | None = None  # when run-end came, or the last message after it
+
+        def write(sample: zenoh.Sample) -> None:
+            nonlocal ended_at
+            topic, payload = str(sample.key_expr), sample.payload.to_bytes()
+            out.write(topic, time.time_ns(), payload)
+            if ended_at is not None or (topic == end_key and _is_run_end(payload)):
+                ended_at = time.monotonic()
+
         try:
             while True:
-                try:
-                    topic, log_time, payload = inbox.get(timeout=0.05)
-                except queue.Empty:
-                    now = time.monotonic()
-                    if stop.is_set() or (ended_at and now - ended_at > cfg.quiet_after_end):
-                        break
-                else:
-                    out.write(topic, log_time, payload)
-                    if topic == end_key and _is_run_end(payload):
-                        ended_at = time.monotonic()
-                    elif ended_at is not None:
-                        ended_at = time.monotonic()
+                sample = subscriber.try_recv()
+                if sample is not None:
+                    write(sample)
+                    continue
                 now = time.monotonic()
                 if now - last_flush >= cfg.flush_interval:
                     out.flush()
                     last_flush = now
-        finally:
-            subscriber.undeclare()
-            while True:  # what arrived before the subscriber went away
-                try:
-                    out.write(*inbox.get_nowait())
-                except queue.Empty:
+                if stop.is_set() or (ended_at and now - ended_at > cfg.quiet_after_end):
                     break
+                time.sleep(IDLE_SLEEP)
+        finally:
+            while (sample := subscriber.try_recv()) is not None:  # what is already here
+                write(sample)
+            subscriber.undeclare()
             token.undeclare()
     log(NAME, f"{out.count} messages written to {cfg.out}; cpu {time.process_time():.2f} s")
     return 0

@@ -42,33 +42,52 @@ class WorldNodeConfig:
 
 
 class Inbox:
-    """Commands and agent losses, filled by Zenoh's threads, taken by the step loop."""
+    """Commands and agent losses, filled by Zenoh's threads, taken by the step loop.
 
-    def __init__(self, n_agents: int) -> None:
+    In lockstep the step loop says which reading each agent must answer
+    (``expect``); a matching command is kept in ``answered`` and the loop is
+    woken once, when the last one is in. In realtime every command is queued.
+    """
+
+    def __init__(self, n_agents: int, lockstep: bool) -> None:
         self.n_agents = n_agents
+        self.lockstep = lockstep
         self.commands: list[list[tuple[float, Command]]] = [[] for _ in range(n_agents)]
+        self.expected: dict[int, int] = {}
+        self.answered: dict[int, Command] = {}
         self.present: set[int] = set()
         self.gone: set[int] = set()
         self.recorder = False
         self.drops = DropCounts()
         self.changed = threading.Condition()
 
-    def on_command(self, sample: zenoh.Sample) -> None:
-        received = time.monotonic()
-        try:
-            info = keys.parse(str(sample.key_expr))
-            if info.kind != "cmd" or info.agent is None or info.agent >= self.n_agents:
-                raise MessageError("bad-key", str(sample.key_expr))
-            command = Command.decode(sample.payload.to_bytes())
-        except MessageError as exc:
-            self.drops.add(exc.reason)
-            return
-        except BusError:
-            self.drops.add("bad-key")
-            return
+    def command_callback(self, agent: int):
+        """The callback of agent ``agent``'s ``cmd`` subscriber."""
+
+        def on_command(sample: zenoh.Sample) -> None:
+            received = time.monotonic()
+            try:
+                command = Command.decode(sample.payload.to_bytes())
+            except MessageError as exc:
+                self.drops.add(exc.reason)
+                return
+            with self.changed:
+                if not self.lockstep:
+                    self.commands[agent].append((received, command))
+                elif self.expected.get(agent) == command.k and agent not in self.answered:
+                    self.answered[agent] = command
+                    if len(self.answered) == len(self.expected):
+                        self.changed.notify_all()
+                else:
+                    self.drops.add("late")
+
+        return on_command
+
+    def expect(self, expected: dict[int, int]) -> None:
+        """Lockstep: the step's readings are out; ``expected[agent]`` is the k to answer."""
         with self.changed:
-            self.commands[info.agent].append((received, command))
-            self.changed.notify_all()
+            self.expected = expected
+            self.answered = {}
 
     def on_agent_token(self, sample: zenoh.Sample) -> None:
         try:
@@ -103,7 +122,7 @@ class WorldNode:
         self.session = session
         self.stop = stop
         run = self.config.run_id
-        self.inbox = Inbox(self.config.n_agents)
+        self.inbox = Inbox(self.config.n_agents, lockstep=self.config.clock == "lockstep")
         self.state_pub = reliable_publisher(session, keys.world_state(run))
         self.event_pub = reliable_publisher(session, keys.event(run))
         self.sensor_pubs = [
@@ -130,8 +149,11 @@ class WorldNode:
                 left = deadline - time.monotonic()
                 if left <= 0:
                     missing = sorted(set(range(self.config.n_agents)) - inbox.present)
-                    log(NAME, f"not ready after {self.cfg.ready_timeout:g} s: agents {missing} "
-                              f"missing, recorder {'in' if inbox.recorder else 'missing'}")
+                    log(
+                        NAME,
+                        f"not ready after {self.cfg.ready_timeout:g} s: agents {missing} "
+                        f"missing, recorder {'in' if inbox.recorder else 'missing'}",
+                    )
                     return False
                 inbox.changed.wait(min(left, 0.2))
         return False
@@ -163,31 +185,32 @@ class WorldNode:
                 return
             self.lose_departed(k)
             self.state_pub.put(engine.state(k).encode())
-            expected: dict[int, int] = {}
-            for agent, reading in engine.readings(k):
+            readings = engine.readings(k)
+            expected = {agent: reading.k for agent, reading in readings}
+            inbox.expect(expected)
+            for agent, reading in readings:
                 self.sensor_pubs[agent].put(reading.encode())
-                expected[agent] = reading.k
             deadline = time.monotonic() + step_timeout
-            answered: dict[int, Command] = {}
             with inbox.changed:
-                while True:
-                    for agent, want in expected.items():
-                        if agent not in answered:
-                            for _, cmd in inbox.take(agent):
-                                if cmd.k == want:
-                                    answered[agent] = cmd
-                    waiting = [a for a in expected if a not in answered and a not in inbox.gone]
+                while len(inbox.answered) < len(expected) and not self.stop.is_set():
+                    if any(a in inbox.gone for a in expected if a not in inbox.answered):
+                        break
                     left = deadline - time.monotonic()
-                    if not waiting or left <= 0 or self.stop.is_set():
+                    if left <= 0:
                         break
                     inbox.changed.wait(left)
+                answered, inbox.expected = inbox.answered, {}
             self.lose_departed(k)
             for agent in sorted(expected):
                 if agent in answered:
                     engine.command(agent, answered[agent], k)
                 elif agent not in self.lost:
-                    self.lose(agent, k, "agent-timeout",
-                              f"no command for step {expected[agent]} within {step_timeout:g} s")
+                    self.lose(
+                        agent,
+                        k,
+                        "agent-timeout",
+                        f"no command for step {expected[agent]} within {step_timeout:g} s",
+                    )
             engine.advance(k)
             self.progress(k)
 
@@ -247,8 +270,11 @@ class WorldNode:
         if self.inbox.drops.total:
             self.event("world-drops", steps, detail=str(self.inbox.drops))
         self.progress(steps, force=True)
-        log(NAME, f"run {self.config.run_id} ended{stopped}; lost agents {sorted(self.lost)}; "
-                  f"dropped messages: {self.inbox.drops}; cpu {time.process_time():.2f} s")
+        log(
+            NAME,
+            f"run {self.config.run_id} ended{stopped}; lost agents {sorted(self.lost)}; "
+            f"dropped messages: {self.inbox.drops}; cpu {time.process_time():.2f} s",
+        )
         return 0
 
     def wait_for_recorder_to_finish(self, timeout: float) -> None:
@@ -269,7 +295,10 @@ def main(cfg: WorldNodeConfig) -> int:
             keys.world_run(run), lambda query: query.reply(keys.world_run(run), config_payload)
         )
         subscribers = [
-            session.declare_subscriber(keys.agent_cmds(run), inbox.on_command),
+            *(
+                session.declare_subscriber(keys.cmd(run, i), inbox.command_callback(i))
+                for i in range(cfg.run_config.n_agents)
+            ),
             session.liveliness().declare_subscriber(
                 keys.agent_tokens(run), inbox.on_agent_token, history=True
             ),
