@@ -11,8 +11,10 @@ knows whether the world is emulated: a rover's driver that publishes
 
 from __future__ import annotations
 
+import math
 import threading
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import zenoh
@@ -47,11 +49,19 @@ class AgentNodeConfig:
 class AgentLoop:
     """What the node does with each reading: freshest only, controller, publish."""
 
-    def __init__(self, controller: Controller, cmd: zenoh.Publisher, telemetry: zenoh.Publisher):
+    def __init__(
+        self,
+        controller: Controller,
+        cmd: zenoh.Publisher,
+        telemetry: zenoh.Publisher,
+        report: Callable[[str], None],
+    ) -> None:
         self.controller = controller
         self.cmd = cmd
         self.telemetry = telemetry
+        self.report = report  # publishes an agent-drops event
         self.drops = DropCounts()
+        self._reported = -math.inf
         self.last_k = -1
         self.answered = 0
         self._lock = threading.Lock()
@@ -60,7 +70,7 @@ class AgentLoop:
         try:
             reading = Sensor.decode(sample.payload.to_bytes())
         except MessageError as exc:
-            self.drops.add(exc.reason)
+            self.drop(exc.reason)
             return
         with self._lock:
             if reading.k <= self.last_k:
@@ -69,12 +79,20 @@ class AgentLoop:
             try:
                 command, telemetry = self.controller(reading)
             except AgentsError:
-                self.drops.add("unusable")
+                self.drop("unusable")
                 return
             self.last_k = reading.k
             self.cmd.put(command.encode())
             self.telemetry.put(telemetry.encode())
             self.answered += 1
+
+    def drop(self, reason: str) -> None:
+        """Count a malformed reading; tell the recorder at most once a second."""
+        self.drops.add(reason)
+        now = time.monotonic()
+        if now - self._reported >= 1.0:
+            self._reported = now
+            self.report(str(self.drops))
 
 
 def main(cfg: AgentNodeConfig) -> int:
@@ -90,10 +108,18 @@ def main(cfg: AgentNodeConfig) -> int:
             shape_from_spec(run_config.shape),
             rng=agent_rng(run_config.seed, cfg.agent),
         )
+        events = reliable_publisher(session, keys.event(cfg.run))
+
+        def report(detail: str) -> None:
+            events.put(
+                Event(kind="agent-drops", k=loop.last_k, agent=cfg.agent, detail=detail).encode()
+            )
+
         loop = AgentLoop(
             controller,
             reliable_publisher(session, keys.cmd(cfg.run, cfg.agent)),
             reliable_publisher(session, keys.telemetry(cfg.run, cfg.agent)),
+            report,
         )
         world_seen = threading.Event()
 
@@ -117,13 +143,6 @@ def main(cfg: AgentNodeConfig) -> int:
                 break
         sensor.undeclare()
         watch.undeclare()
-        if loop.drops.total:
-            session.put(
-                keys.event(cfg.run),
-                Event(
-                    kind="agent-drops", k=loop.last_k, agent=cfg.agent, detail=str(loop.drops)
-                ).encode(),
-            )
         token.undeclare()
     log(
         name,

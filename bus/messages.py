@@ -19,6 +19,7 @@ from bus.errors import MessageError
 
 MAX_MESSAGE_BYTES = 1 << 20
 MAX_AGENTS = 10_000
+MAX_DISPLACEMENT = 1e6  # a command beyond this is no rover's: rejected as out-of-range
 
 Vec = tuple[float, float]
 T = TypeVar("T", bound="Record")
@@ -165,7 +166,10 @@ class Command(Record):
 
     @classmethod
     def from_wire(cls, data: dict) -> Command:
-        return cls(k=_int(data, "k"), v=_vec(_field(data, "v"), "v"))
+        v = _vec(_field(data, "v"), "v")
+        if abs(v[0]) > MAX_DISPLACEMENT or abs(v[1]) > MAX_DISPLACEMENT:
+            raise MessageError("out-of-range", f"'v' = {list(v)} exceeds {MAX_DISPLACEMENT:g}")
+        return cls(k=_int(data, "k"), v=v)
 
 
 @dataclass(frozen=True, slots=True)

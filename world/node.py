@@ -224,13 +224,16 @@ class WorldNode:
             if self.stop.is_set():
                 return
             now = time.monotonic()
+            tick = (
+                t0 + k * period
+            )  # decide by the nominal tick time: a late wake-up changes nothing
             if k > 0:
                 with self.inbox.changed:
                     arrived = [(a, self.inbox.take(a)) for a in range(self.config.n_agents)]
                 for agent, commands in arrived:
                     for received, cmd in commands:
                         clock.command(agent, cmd, received)
-                clock.advance(k - 1, now)
+                clock.advance(k - 1, tick)
             if k == self.config.steps:
                 self.final_time = now - t0
                 return

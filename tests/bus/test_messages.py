@@ -52,6 +52,7 @@ def test_wire_names_follow_the_spec():
         (pack({"k": 1, "v": [math.nan, 0.0]}), "non-finite"),
         (pack({"k": 1, "v": [math.inf, 0.0]}), "non-finite"),
         (pack({"k": 1, "v": ["a", 0.0]}), "wrong-type"),
+        (pack({"k": 1, "v": [0.0, -1e300]}), "out-of-range"),
         (pack({"k": 1, "v": [0.0, 0.0], "pad": b"x" * (1 << 20)}), "too-large"),
     ],
 )
