@@ -12,6 +12,7 @@ knows whether the world is emulated: a rover's driver that publishes
 from __future__ import annotations
 
 import math
+import resource
 import threading
 import time
 from collections.abc import Callable
@@ -147,7 +148,8 @@ def main(cfg: AgentNodeConfig) -> int:
     log(
         name,
         f"answered {loop.answered} readings, last k = {loop.last_k}; dropped: {loop.drops}; "
-        f"cpu {time.process_time():.2f} s",
+        f"cpu {time.process_time():.2f} s; "
+        f"max rss {resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024:.1f} MB",
     )
     return 0
 

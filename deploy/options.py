@@ -65,28 +65,31 @@ def default_run_id(args: argparse.Namespace) -> str:
 
 
 def run_config(parser: argparse.ArgumentParser, args: argparse.Namespace, **extra) -> RunConfig:
-    """The validated RunConfig, or exit 2 with the problem named (parser.error)."""
+    """The validated RunConfig, or exit 2 with the problem named (parser.error).
+
+    ``extra`` sets further fields, or overrides those of the common options.
+    """
     for name in ("eta", "alpha", "frame_spread", "dt", "cmd_timeout"):
         if not math.isfinite(getattr(args, name)):
             parser.error(f"--{name.replace('_', '-')} must be finite")
     try:
         shape = load_shape(args.shape)
-        return RunConfig(
-            run_id=args.run_id or default_run_id(args),
-            n_agents=args.agents,
-            shape=shape.spec(),
-            method=args.method,
-            beta=args.beta,
-            estimator=args.estimator,
-            eta=args.eta,
-            alpha=args.alpha,
-            steps=args.steps,
-            seed=args.seed,
-            frame_spread=args.frame_spread,
-            dt=args.dt,
-            cmd_timeout=args.cmd_timeout,
-            **extra,
-        )
+        fields = {
+            "run_id": args.run_id or default_run_id(args),
+            "n_agents": args.agents,
+            "shape": shape.spec(),
+            "method": args.method,
+            "beta": args.beta,
+            "estimator": args.estimator,
+            "eta": args.eta,
+            "alpha": args.alpha,
+            "steps": args.steps,
+            "seed": args.seed,
+            "frame_spread": args.frame_spread,
+            "dt": args.dt,
+            "cmd_timeout": args.cmd_timeout,
+        }
+        return RunConfig(**{**fields, **extra})
     except (AgentsError, BusError) as exc:
         parser.error(str(exc))
 

@@ -83,27 +83,22 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     if not (args.rate > 0 and args.rate < 1e4):
         parser.error(f"--rate must lie in (0, 10000) Hz, got {args.rate}")
-    if args.agents < 2:
-        parser.error(f"--agents must be >= 2, got {args.agents}")
+    if args.inproc and args.clock == "realtime":
+        parser.error("--inproc runs lockstep only; drop --clock realtime")
     if args.endpoint is not None:
         try:
             check_endpoint(args.endpoint, listening=True)
         except BusError as exc:
             parser.error(f"--endpoint: {exc}")
-    links = link_table(parser, args)
-    extra = {
-        "clock": args.clock,
-        "rate": args.rate,
-        "step_timeout": args.step_timeout,
-        "links": None if links.is_ideal else links.to_wire(),
-    }
+    extra = {"clock": args.clock, "rate": args.rate, "step_timeout": args.step_timeout}
     if args.clock == "realtime":
         extra["dt"] = 1.0 / args.rate
     config = run_config(parser, args, **extra)
+    links = link_table(parser, args)
+    if not links.is_ideal:
+        config = config.replace(links=links.to_wire())
     out = log_path(args, config)
     if args.inproc:
-        if args.clock == "realtime":
-            parser.error("--inproc runs lockstep only; drop --clock realtime")
         summary = run_inproc(config, out, progress=not args.no_progress)
         rate = summary.agent_steps / summary.times.total
         print(

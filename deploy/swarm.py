@@ -9,6 +9,8 @@ behind. Each process's output goes to ``<log>.logs/<name>.log``.
 
 from __future__ import annotations
 
+import compileall
+import importlib.util
 import os
 import signal
 import subprocess
@@ -65,6 +67,7 @@ class Swarm:
         write_config_file(config, self.config_file)
         self.endpoint = options.endpoint or f"tcp/127.0.0.1:{free_tcp_port()}"
         self.env = {**os.environ, "ZENOH_RUNTIME": os.environ.get("ZENOH_RUNTIME", LEAN_RUNTIME)}
+        _compile_packages()
         self.processes: dict[str, subprocess.Popen] = {}
         self._files: list[IO] = []
 
@@ -154,6 +157,15 @@ class Swarm:
         for f in self._files:
             f.close()
         self._files = []
+
+
+def _compile_packages() -> None:
+    """Byte-compile the project once, so that N processes starting at once do not compile
+    it N times (where PYTHONDONTWRITEBYTECODE is set, that is about 50 ms a process)."""
+    for package in ("agents", "bus", "world", "recorder"):
+        spec = importlib.util.find_spec(package)
+        for location in (spec.submodule_search_locations or []) if spec else []:
+            compileall.compile_dir(location, quiet=1)
 
 
 def _wait(process: subprocess.Popen, timeout: float) -> None:

@@ -254,3 +254,31 @@ def test_malformed_messages_are_dropped_and_counted(tmp_path):
     assert "world-drops" in drops and "non-finite" in drops["world-drops"]
     assert "decode" in drops["world-drops"] and "out-of-range" in drops["world-drops"]
     assert sum(1 for e in events if e.kind == "agent-drops") == 3
+
+
+@pytest.mark.parametrize(
+    ("args", "message"),
+    [
+        (["--latency", "0.1,0.2"], "latency"),
+        (["--dropout", "1.5"], "dropout"),
+        (["--jitter", "-0.1"], "jitter"),
+        (["--latency", "abc"], "latency"),
+        (["--link-config", "missing.json"], "missing.json"),
+        (["--endpoint", "tcp/localhost"], "--endpoint"),
+        (["--rate", "0"], "--rate"),
+        (["--clock", "sometimes"], "invalid choice"),
+        (["--step-timeout", "0"], "step_timeout"),
+        (["--inproc", "--clock", "realtime"], "lockstep only"),
+    ],
+)
+def test_swarm_bad_values_exit_2_before_anything_starts(tmp_path, args, message):
+    result = subprocess.run(
+        [sys.executable, str(RUN_SWARM), "--agents", "3", *args],
+        capture_output=True,
+        text=True,
+        cwd=tmp_path,
+        timeout=60,
+    )
+    assert result.returncode == 2, result.stderr
+    assert message in result.stderr
+    assert not (tmp_path / "runs").exists()

@@ -1,0 +1,91 @@
+"""Speed of the multi-process swarm, lockstep, recorder on, beside the in-process runner.
+
+    python benchmarks/bench_swarm.py [--steps 1000] [--agents 3,10,30,60]
+
+For each N: steps per second end to end (world, recorder and N agent
+processes), the start-up time until step 0, the per-step latency p50 and p99
+(from the recorder's arrival times of consecutive world states), the maximum
+RSS of one agent process, and the in-process runner's steps per second on the
+same configuration. Bars (issue 4): at N = 30, at least 200 steps/s and ready
+in under 3 s. Exits 1 if a bar is missed.
+"""
+
+from __future__ import annotations
+
+import argparse
+import re
+import sys
+import tempfile
+from pathlib import Path
+
+import numpy as np
+
+from bus import keys
+from bus.runconfig import RunConfig
+from deploy.inproc import run_inproc
+from deploy.swarm import SwarmOptions, run_swarm
+from recorder.log import read_log
+
+BAR_STEPS_PER_SECOND = 200
+BAR_READY_SECONDS = 3.0
+
+
+def agent_rss_mb(logs: Path) -> float:
+    match = re.search(r"max rss ([0-9.]+) MB", (logs / "agent-0.log").read_text())
+    return float(match.group(1)) if match else float("nan")
+
+
+def step_latencies_ms(path: Path, run_id: str) -> np.ndarray:
+    times = [m.log_time for m in read_log(path).on(keys.world_state(run_id))]
+    return np.diff(np.array(times[1:-1], dtype=float)) / 1e6
+
+
+def main() -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--steps", type=int, default=1000)
+    parser.add_argument("--agents", default="3,10,30,60")
+    args = parser.parse_args()
+    sizes = [int(n) for n in args.agents.split(",")]
+    ok = True
+    print(f"lockstep, recorder on, {args.steps} steps, Method 1, fourier1")
+    print(
+        f"{'N':>4} {'steps/s':>8} {'ready s':>8} {'p50 ms':>7} {'p99 ms':>7} "
+        f"{'agent RSS MB':>13} {'inproc steps/s':>15} {'ratio':>6}"
+    )
+    with tempfile.TemporaryDirectory() as tmp:
+        for n in sizes:
+            config = RunConfig(run_id=f"bench{n}", n_agents=n, steps=args.steps)
+            out = Path(tmp) / f"swarm{n}.mcap"
+            result = run_swarm(config, out, SwarmOptions(progress=False))
+            if result.world_status != 0 or not result.run_seconds:
+                print(f"{n:>4} failed: see {result.logs}")
+                ok = False
+                continue
+            rate = args.steps / result.run_seconds
+            lat = step_latencies_ms(out, config.run_id)
+            inproc = run_inproc(config, Path(tmp) / f"inproc{n}.mcap")
+            inproc_rate = args.steps / inproc.times.total
+            print(
+                f"{n:>4} {rate:>8.0f} {result.ready_seconds:>8.2f} "
+                f"{np.percentile(lat, 50):>7.2f} {np.percentile(lat, 99):>7.2f} "
+                f"{agent_rss_mb(result.logs):>13.1f} {inproc_rate:>15.0f} "
+                f"{inproc_rate / rate:>5.1f}x"
+            )
+            if n == 30:
+                if rate < BAR_STEPS_PER_SECOND:
+                    print(
+                        f"     N = 30: {rate:.0f} steps/s is BELOW the bar of "
+                        f"{BAR_STEPS_PER_SECOND}"
+                    )
+                    ok = False
+                if result.ready_seconds > BAR_READY_SECONDS:
+                    print(
+                        f"     N = 30: ready in {result.ready_seconds:.2f} s, over the bar "
+                        f"of {BAR_READY_SECONDS:g} s"
+                    )
+                    ok = False
+    return 0 if ok else 1
+
+
+if __name__ == "__main__":
+    sys.exit(main())
