@@ -65,14 +65,14 @@ def main(cfg: RecorderNodeConfig) -> int:
                 sample = subscriber.try_recv()
                 if sample is not None:
                     write(sample)
-                    continue
                 now = time.monotonic()
-                if now - last_flush >= cfg.flush_interval:
+                if now - last_flush >= cfg.flush_interval:  # also while messages keep coming
                     out.flush()
                     last_flush = now
-                if stop.is_set() or (ended_at and now - ended_at > cfg.quiet_after_end):
-                    break
-                time.sleep(IDLE_SLEEP)
+                if sample is None:
+                    if stop.is_set() or (ended_at and now - ended_at > cfg.quiet_after_end):
+                        break
+                    time.sleep(IDLE_SLEEP)
         finally:
             while (sample := subscriber.try_recv()) is not None:  # what is already here
                 write(sample)

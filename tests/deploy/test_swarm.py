@@ -282,3 +282,42 @@ def test_swarm_bad_values_exit_2_before_anything_starts(tmp_path, args, message)
     assert result.returncode == 2, result.stderr
     assert message in result.stderr
     assert not (tmp_path / "runs").exists()
+
+
+def test_a_killed_recorder_leaves_a_log_readable_to_its_last_second(tmp_path):
+    out = tmp_path / "cut.mcap"
+    launcher = subprocess.Popen(
+        [
+            sys.executable,
+            str(RUN_SWARM),
+            "--agents",
+            "3",
+            "--steps",
+            "100000",
+            "--run-id",
+            "cut",
+            "--out",
+            str(out),
+            "--no-progress",
+        ],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+    try:
+        recorder = wait_for_pid("recorder --config", timeout=20)
+        time.sleep(3.0)
+        killed_at = time.time_ns()
+        os.kill(recorder, signal.SIGKILL)
+        time.sleep(0.5)
+        launcher.send_signal(signal.SIGINT)
+        launcher.communicate(timeout=10)
+    finally:
+        if launcher.poll() is None:
+            launcher.kill()
+    assert not pgrep("--run cut")
+    log = read_log(out)
+    assert log.truncated
+    times = [m.log_time for m in log.on(keys.world_state("cut"))]
+    assert len(times) > 100
+    assert killed_at - times[-1] < 1.5e9  # lost at most the last second and a bit
