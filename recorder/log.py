@@ -155,15 +155,39 @@ class RunLog:
         return np.array([s.k for s in states]), np.array([s.pos for s in states], dtype=float)
 
     def phases(self, ks: np.ndarray) -> np.ndarray:
-        """tau (T, N) from each agent's telemetry at the steps ``ks`` (NaN where none)."""
+        """tau (T, N) at the state steps ``ks``, from each agent's telemetry.
+
+        A step without telemetry while the rover is alive (a dropped reading: the
+        agent had nothing to answer) takes the agent's phase clock forward from
+        its nearest report: tau(k) = tau(k') + (k - k') eta mod 1. NaN where the
+        rover is lost, or the agent never reported.
+        """
+        ks = np.asarray(ks)
+        alive = self._alive_at(ks)
         tau = np.full((len(ks), self.config.n_agents), np.nan)
-        row = {int(k): j for j, k in enumerate(ks)}
+        eta = self.config.eta
         for i in range(self.config.n_agents):
-            for t in self.telemetry(i):
-                j = row.get(t.k)
-                if j is not None:
-                    tau[j, i] = t.tau
+            reports = self.telemetry(i)
+            if not reports:
+                continue
+            rk = np.array([t.k for t in reports])
+            rtau = np.array([t.tau for t in reports])
+            order = np.argsort(rk, kind="stable")
+            rk, rtau = rk[order], rtau[order]
+            j = np.clip(np.searchsorted(rk, ks), 1, max(len(rk) - 1, 1))
+            previous = np.clip(j - 1, 0, len(rk) - 1)
+            following = np.clip(j, 0, len(rk) - 1)
+            nearest = np.where(
+                np.abs(ks - rk[previous]) <= np.abs(rk[following] - ks), previous, following
+            )
+            values = (rtau[nearest] + (ks - rk[nearest]) * eta) % 1.0
+            tau[:, i] = np.where(alive[:, i], values, np.nan)
         return tau
+
+    def _alive_at(self, ks: np.ndarray) -> np.ndarray:
+        alive = {s.k: s.alive for s in self.states()}
+        n = self.config.n_agents
+        return np.array([alive.get(int(k), (True,) * n) for k in ks], dtype=bool).reshape(-1, n)
 
 
 def _decode(record, message: LogMessage):
