@@ -4,8 +4,7 @@ import argparse
 import sys
 
 from agents.node import AgentNodeConfig, run
-from bus.errors import BusError
-from bus.shell import add_bus_options, bus_config, read_config_file
+from bus.shell import add_bus_options, bus_config, config_option
 
 
 def parse(argv: list[str] | None = None) -> AgentNodeConfig:
@@ -30,10 +29,7 @@ def parse(argv: list[str] | None = None) -> AgentNodeConfig:
         parser.error(f"--id must be >= 0, got {args.id}")
     if not args.wait > 0:
         parser.error(f"--wait must be > 0, got {args.wait}")
-    try:
-        run_config = read_config_file(args.config) if args.config else None
-    except BusError as exc:
-        parser.error(str(exc))
+    run_config = config_option(parser, args.config) if args.config else None
     if run_config is not None and run_config.run_id != args.run:
         parser.error(f"--run {args.run!r} but the configuration is of run {run_config.run_id!r}")
     return AgentNodeConfig(

@@ -125,6 +125,14 @@ def write_config_file(config: RunConfig, path: str | Path) -> None:
     Path(path).write_text(json.dumps(config.to_wire(), indent=1, sort_keys=True), encoding="utf-8")
 
 
+def config_option(parser: argparse.ArgumentParser, path: str) -> RunConfig:
+    """The run configuration of a --config FILE option, or exit 2 naming the problem."""
+    try:
+        return read_config_file(path)
+    except BusError as exc:
+        parser.error(str(exc))
+
+
 def read_config_file(path: str | Path) -> RunConfig:
     try:
         data = json.loads(Path(path).read_text(encoding="utf-8"))

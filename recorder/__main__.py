@@ -5,7 +5,7 @@ import sys
 from pathlib import Path
 
 from bus.errors import BusError
-from bus.shell import add_bus_options, bus_config, log, read_config_file
+from bus.shell import add_bus_options, bus_config, config_option, log
 from recorder.node import RecorderNodeConfig, main
 
 
@@ -20,10 +20,7 @@ def parse(argv: list[str] | None = None) -> RecorderNodeConfig:
     args = parser.parse_args(argv)
     if not 0 < args.flush_interval <= 1.0:
         parser.error(f"--flush-interval must lie in (0, 1], got {args.flush_interval}")
-    try:
-        run_config = read_config_file(args.config)
-    except BusError as exc:
-        parser.error(str(exc))
+    run_config = config_option(parser, args.config)
     return RecorderNodeConfig(
         run_config=run_config,
         bus=bus_config(parser, args),

@@ -4,7 +4,7 @@ import argparse
 import sys
 
 from bus.errors import BusError
-from bus.shell import add_bus_options, bus_config, log, read_config_file
+from bus.shell import add_bus_options, bus_config, config_option, log
 from world.node import WorldNodeConfig, main
 
 
@@ -30,10 +30,7 @@ def parse(argv: list[str] | None = None) -> WorldNodeConfig:
     args = parser.parse_args(argv)
     if not args.ready_timeout > 0:
         parser.error(f"--ready-timeout must be > 0, got {args.ready_timeout}")
-    try:
-        run_config = read_config_file(args.config)
-    except BusError as exc:
-        parser.error(str(exc))
+    run_config = config_option(parser, args.config)
     return WorldNodeConfig(
         run_config=run_config,
         bus=bus_config(parser, args),

@@ -121,26 +121,7 @@ def test_realtime_ticks_hold_their_period(tmp_path):
 
 def test_a_killed_agent_is_noticed_within_a_step(tmp_path):
     out = tmp_path / "kill.mcap"
-    launcher = subprocess.Popen(
-        [
-            sys.executable,
-            str(RUN_SWARM),
-            "--agents",
-            "4",
-            "--steps",
-            "100000",
-            "--run-id",
-            "kill",
-            "--out",
-            str(out),
-            "--no-progress",
-            "--dt",
-            "0.05",
-        ],
-        stdout=subprocess.PIPE,
-        stderr=subprocess.PIPE,
-        text=True,
-    )
+    launcher = start_launcher("kill", out, agents=4)
     try:
         victim = wait_for_pid("agents --id 2 --run kill", timeout=20)
         time.sleep(1.5)
@@ -168,6 +149,28 @@ def test_a_killed_agent_is_noticed_within_a_step(tmp_path):
     assert all(math.isfinite(v) for s in states for p in s.pos for v in p)
 
 
+def start_launcher(run_id, out, agents):
+    """run_swarm.py in the background for a long lockstep run."""
+    return subprocess.Popen(
+        [
+            sys.executable,
+            str(RUN_SWARM),
+            "--agents",
+            str(agents),
+            "--steps",
+            "100000",
+            "--run-id",
+            run_id,
+            "--out",
+            str(out),
+            "--no-progress",
+        ],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+
+
 def pgrep(pattern):
     result = subprocess.run(["pgrep", "-f", pattern], capture_output=True, text=True)
     return [int(p) for p in result.stdout.split()]
@@ -185,24 +188,7 @@ def wait_for_pid(pattern, timeout):
 
 def test_ctrl_c_shuts_everything_down_within_5_seconds(tmp_path):
     out = tmp_path / "int.mcap"
-    launcher = subprocess.Popen(
-        [
-            sys.executable,
-            str(RUN_SWARM),
-            "--agents",
-            "5",
-            "--steps",
-            "100000",
-            "--run-id",
-            "intr",
-            "--out",
-            str(out),
-            "--no-progress",
-        ],
-        stdout=subprocess.PIPE,
-        stderr=subprocess.PIPE,
-        text=True,
-    )
+    launcher = start_launcher("intr", out, agents=5)
     wait_for_pid("agents --id 4 --run intr", timeout=20)
     time.sleep(2.0)
     start = time.monotonic()
@@ -286,24 +272,7 @@ def test_swarm_bad_values_exit_2_before_anything_starts(tmp_path, args, message)
 
 def test_a_killed_recorder_leaves_a_log_readable_to_its_last_second(tmp_path):
     out = tmp_path / "cut.mcap"
-    launcher = subprocess.Popen(
-        [
-            sys.executable,
-            str(RUN_SWARM),
-            "--agents",
-            "3",
-            "--steps",
-            "100000",
-            "--run-id",
-            "cut",
-            "--out",
-            str(out),
-            "--no-progress",
-        ],
-        stdout=subprocess.PIPE,
-        stderr=subprocess.PIPE,
-        text=True,
-    )
+    launcher = start_launcher("cut", out, agents=3)
     try:
         recorder = wait_for_pid("recorder --config", timeout=20)
         time.sleep(3.0)
