@@ -55,6 +55,7 @@ class Inbox:
         self.commands: list[list[tuple[float, Command]]] = [[] for _ in range(n_agents)]
         self.expected: dict[int, int] = {}
         self.answered: dict[int, Command] = {}
+        self.needed = 0  # answers that complete the step: expected agents still present
         self.present: set[int] = set()
         self.gone: set[int] = set()
         self.recorder = False
@@ -76,7 +77,7 @@ class Inbox:
                     self.commands[agent].append((received, command))
                 elif self.expected.get(agent) == command.k and agent not in self.answered:
                     self.answered[agent] = command
-                    if len(self.answered) == len(self.expected):
+                    if len(self.answered) >= self.needed:
                         self.changed.notify_all()
                 else:
                     self.drops.add("late")
@@ -88,6 +89,7 @@ class Inbox:
         with self.changed:
             self.expected = expected
             self.answered = {}
+            self.needed = sum(1 for agent in expected if agent in self.present)
 
     def on_agent_token(self, sample: zenoh.Sample) -> None:
         try:
@@ -100,6 +102,8 @@ class Inbox:
             if sample.kind == zenoh.SampleKind.PUT:
                 self.present.add(agent)
             else:
+                if agent in self.present and agent in self.expected and agent not in self.answered:
+                    self.needed -= 1  # it will not answer this step
                 self.present.discard(agent)
                 self.gone.add(agent)
             self.changed.notify_all()
@@ -132,6 +136,8 @@ class WorldNode:
         self.lost: set[int] = set()
         self._last_progress = 0.0
         self.final_time: float | None = None  # realtime: the wall-clock time of the last tick
+        self.steps_done = 0  # steps integrated: the final state is state(steps_done)
+        self.last_state_k = -1
 
     def event(self, kind: str, k: int, agent: int | None = None, detail: str = "") -> None:
         self.event_pub.put(Event(kind=kind, k=k, agent=agent, detail=detail).encode())
@@ -157,6 +163,10 @@ class WorldNode:
                     return False
                 inbox.changed.wait(min(left, 0.2))
         return False
+
+    def publish_state(self, k: int, t: float | None = None) -> None:
+        self.state_pub.put(self.engine.state(k, t).encode())
+        self.last_state_k = k
 
     def lose(self, agent: int, k: int, kind: str, detail: str) -> None:
         if agent not in self.lost:
@@ -184,7 +194,7 @@ class WorldNode:
             if self.stop.is_set():
                 return
             self.lose_departed(k)
-            self.state_pub.put(engine.state(k).encode())
+            self.publish_state(k)
             readings = engine.readings(k)
             expected = {agent: reading.k for agent, reading in readings}
             inbox.expect(expected)
@@ -192,14 +202,14 @@ class WorldNode:
                 self.sensor_pubs[agent].put(reading.encode())
             deadline = time.monotonic() + step_timeout
             with inbox.changed:
-                while len(inbox.answered) < len(expected) and not self.stop.is_set():
-                    if any(a in inbox.gone for a in expected if a not in inbox.answered):
-                        break
+                while len(inbox.answered) < inbox.needed and not self.stop.is_set():
                     left = deadline - time.monotonic()
                     if left <= 0:
                         break
                     inbox.changed.wait(left)
                 answered, inbox.expected = inbox.answered, {}
+            if self.stop.is_set():
+                return  # stopped mid-step: the missing commands are not the agents' fault
             self.lose_departed(k)
             for agent in sorted(expected):
                 if agent in answered:
@@ -212,6 +222,7 @@ class WorldNode:
                         f"no command for step {expected[agent]} within {step_timeout:g} s",
                     )
             engine.advance(k)
+            self.steps_done = k + 1
             self.progress(k)
 
     def realtime(self) -> None:
@@ -234,11 +245,12 @@ class WorldNode:
                     for received, cmd in commands:
                         clock.command(agent, cmd, received)
                 clock.advance(k - 1, tick)
+                self.steps_done = k
             if k == self.config.steps:
                 self.final_time = now - t0
                 return
             self.lose_departed(k)
-            self.state_pub.put(self.engine.state(k, t=now - t0).encode())
+            self.publish_state(k, t=now - t0)
             for agent, reading in clock.readings(k, now):
                 self.sensor_pubs[agent].put(reading.encode())
             self.progress(k)
@@ -266,8 +278,9 @@ class WorldNode:
             self.lockstep()
         else:
             self.realtime()
-        steps = self.config.steps
-        self.state_pub.put(self.engine.state(steps, t=self.final_time).encode())
+        steps = self.steps_done
+        if self.last_state_k < steps:
+            self.publish_state(steps, t=self.final_time)
         stopped = " (stopped)" if self.stop.is_set() else ""
         self.event("run-end", steps, detail=f"lost {sorted(self.lost)}{stopped}")
         if self.inbox.drops.total:
