@@ -14,6 +14,7 @@ its rover stops; the rest run on.
 
 from __future__ import annotations
 
+import os
 import threading
 import time
 from dataclasses import dataclass
@@ -30,6 +31,16 @@ from world.engine import LockstepEngine
 from world.realtime import RealtimeClock
 
 NAME = "world"
+REALTIME_PRIORITY = 10  # SCHED_FIFO priority of the tick thread, where the system allows it
+
+
+def _realtime_priority() -> None:
+    """A tick that waits for the scheduler is late: the tick thread asks for a real-time
+    priority (SCHED_FIFO, as robot control loops do), else stays as it is, and says so."""
+    try:
+        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(REALTIME_PRIORITY))
+    except (OSError, AttributeError) as exc:
+        log(NAME, f"realtime ticks at normal priority: SCHED_FIFO refused ({exc})")
 
 
 @dataclass(frozen=True)
@@ -227,6 +238,7 @@ class WorldNode:
 
     def realtime(self) -> None:
         """Tick k at t0 + k / rate: apply what has arrived (x(k-1) -> x(k)), publish step k."""
+        _realtime_priority()
         clock = RealtimeClock(self.config, self.engine)
         period = 1.0 / self.config.rate
         t0 = time.monotonic()
