@@ -31,16 +31,17 @@ from world.engine import LockstepEngine
 from world.realtime import RealtimeClock
 
 NAME = "world"
-REALTIME_PRIORITY = 10  # SCHED_FIFO priority of the tick thread, where the system allows it
+STEP_PRIORITY = 10  # SCHED_FIFO priority of the step thread, where the system allows it
 
 
-def _realtime_priority() -> None:
-    """A tick that waits for the scheduler is late: the tick thread asks for a real-time
-    priority (SCHED_FIFO, as robot control loops do), else stays as it is, and says so."""
+def _step_thread_priority() -> None:
+    """The step thread is the run's critical path (a late tick, a lockstep step that waits
+    for the CPU): it asks for a real-time priority (SCHED_FIFO, as robot control loops do),
+    else stays as it is, and says so. It blocks between steps, so it starves no one."""
     try:
-        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(REALTIME_PRIORITY))
+        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(STEP_PRIORITY))
     except (OSError, AttributeError) as exc:
-        log(NAME, f"realtime ticks at normal priority: SCHED_FIFO refused ({exc})")
+        log(NAME, f"step thread at normal priority: SCHED_FIFO refused ({exc})")
 
 
 @dataclass(frozen=True)
@@ -238,7 +239,6 @@ class WorldNode:
 
     def realtime(self) -> None:
         """Tick k at t0 + k / rate: apply what has arrived (x(k-1) -> x(k)), publish step k."""
-        _realtime_priority()
         clock = RealtimeClock(self.config, self.engine)
         period = 1.0 / self.config.rate
         t0 = time.monotonic()
@@ -286,6 +286,7 @@ class WorldNode:
         print("ready", flush=True)
         self.session.put(keys.world_run(self.config.run_id), encode_run_config(self.config))
         self.event("run-start", 0, detail=self.config.clock)
+        _step_thread_priority()
         if self.config.clock == "lockstep":
             self.lockstep()
         else:
