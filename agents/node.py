@@ -83,8 +83,13 @@ class AgentLoop:
                 self.drop("unusable")
                 return
             self.last_k = reading.k
-            self.cmd.put(command.encode())
-            self.telemetry.put(telemetry.encode())
+            try:
+                # telemetry first: once the world has the command, the step is complete
+                self.telemetry.put(telemetry.encode())
+                self.cmd.put(command.encode())
+            except zenoh.ZError:  # the session is closing under us: the node is stopping
+                self.drops.add("session-closed")
+                return
             self.answered += 1
 
     def drop(self, reason: str) -> None:
