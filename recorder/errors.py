@@ -7,3 +7,11 @@ class RecorderError(Exception):
 
 class LogError(RecorderError, ValueError):
     """A file that is not a readable run log, or lacks what is asked of it."""
+
+
+class CurveError(RecorderError, ValueError):
+    """A point sequence given to the Fréchet distance that is not one (shape, NaN, empty)."""
+
+
+class EvaluationError(RecorderError, ValueError):
+    """A run log that was read but cannot be scored (no complete period, no telemetry, ...)."""
