@@ -467,12 +467,14 @@ def run_data(log: RunLog) -> RunData:
     run = config.run_id
     topics = {m.topic for m in log.messages}
     state_topic = keys.world_state(run)
+    cut = " (the log is truncated: read up to its last complete chunk)" if log.truncated else ""
     if state_topic not in topics:
-        raise EvaluationError(f"{log.path}: no {state_topic} channel (the rovers' positions)")
+        raise EvaluationError(f"{log.path}: no {state_topic} channel (the rovers' positions){cut}")
     silent = tuple(i for i in range(config.n_agents) if keys.telemetry(run, i) not in topics)
     if len(silent) == config.n_agents:
         raise EvaluationError(
-            f"{log.path}: no swarm/{run}/agent/<i>/telemetry channel for any agent (the phases tau)"
+            f"{log.path}: no swarm/{run}/agent/<i>/telemetry channel for any agent "
+            f"(the phases tau){cut}"
         )
     ks, pos = log.positions()
     if pos.ndim != 3 or pos.shape[1:] != (config.n_agents, 2):
@@ -545,6 +547,7 @@ def evaluate_log(
             f"{log.path}: fewer than one complete period: a period is {run.config.period} "
             f"states (1/eta), the log holds {len(run.ks)} "
             f"(steps {int(run.ks.min())}..{int(run.ks.max())})"
+            + (" (the log is truncated)" if run.truncated else "")
         )
 
     def one(period: Period) -> PeriodScore:
