@@ -31,7 +31,8 @@ distance between two coarse samplings of the same curve has a floor of about hal
 refining the desired curve alone does not lift it (each fine desired point must still be
 coupled to a coarse trajectory point, and the midway ones are half a step from both), so
 both are refined: the floor falls to about a step / (2M), and d approaches the Fréchet
-distance between the rover's path and the desired curve.
+distance between the rover's path and the desired curve. (So even a rover exactly on
+gamma at every sample scores the sagitta of its straight moves, which M = 1 hides.)
 """
 
 from __future__ import annotations
