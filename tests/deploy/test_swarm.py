@@ -21,6 +21,7 @@ from bus.session import open_session, spoke_config
 from deploy.inproc import run_inproc
 from deploy.swarm import SwarmOptions, run_swarm
 from recorder.log import read_log
+from recorder.metric import evaluate_log
 
 RUN_SWARM = Path(__file__).resolve().parents[2] / "deploy" / "run_swarm.py"
 
@@ -94,9 +95,8 @@ def test_seeded_dropout_gives_identical_logs_and_a_worse_formation(tmp_path):
     assert decoded(a) == decoded(b)
     assert sum(1 for m in a.on(keys.sensor("t", 0))) < 0.8 * 1000
     _, clean = swarm(tmp_path, "c.mcap", **cfg)
-    metric = pytest.importorskip("recorder.metric")  # the evaluator (issue 3)
-    lossy_d = [p.d for p in metric.evaluate_log(a).scores]
-    clean_d = [p.d for p in metric.evaluate_log(clean).scores]
+    lossy_d = [p.d for p in evaluate_log(a).scores]
+    clean_d = [p.d for p in evaluate_log(clean).scores]
     assert np.mean(lossy_d[-3:]) > 1.5 * np.mean(clean_d[-3:])
 
 
