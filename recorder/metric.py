@@ -330,10 +330,12 @@ def search(
     from the best point so far for 40 % of the budget; fine restarts (0.01) for the rest;
     then a polish (restarts at the best point with a small simplex) until it gains
     nothing. Restarts stop when the next would overrun ``search_budget`` (keeping one
-    descent's worth for the polish). Measured against much longer searches: at effort 1,
-    no 3-agent period of 120 was off by more than 3e-7 (relative); 10 agents with a
-    fifth of that budget, and 30 agents with a twentieth, were within 3e-6 and 2e-5.
-    Deterministic for a given seed.
+    descent's worth for each of two polish rounds); a polish is always done, a second or
+    third only within the budget. Measured against much longer searches (and a
+    differential evolution of 20,000 candidates): at effort 1, 119 of 120 periods of
+    3-agent runs (five shapes, both methods) came within 1e-6 of the best known value,
+    the last within 3e-6; 20 periods of 10- and 30-agent runs, with a sixth and a
+    thirtieth of the budget, within 7e-5. Deterministic for a given seed.
     """
     if not effort > 0:
         raise EvaluationError(f"effort must be > 0, got {effort}")
@@ -352,7 +354,7 @@ def search(
 
     for z0 in starts:
         first = local(z0, COARSE_STEP, COARSE_TOL)
-    reserve = first  # for the polish, which costs about one descent
+    reserve = 2 * first  # for two polish rounds, each about one descent
     cost = first
     for _ in range(MAX_COARSE):
         if used + cost > COARSE_SHARE * budget:
@@ -362,7 +364,9 @@ def search(
         if used + cost + reserve > budget:
             break
         cost = local(best_z + rng.normal(0.0, FINE_SPREAD, 4), FINE_STEP, FINE_TOL)
-    for _ in range(MAX_POLISH):
+    for polish in range(MAX_POLISH):
+        if polish > 0 and used > budget:
+            break  # one polish always; more only within the budget
         before = best_f
         local(best_z, POLISH_STEP, POLISH_TOL)
         if not before - best_f > POLISH_GAIN * before:
