@@ -3,8 +3,8 @@
 import argparse
 import sys
 
-from agents.node import AgentNodeConfig, run
-from bus.shell import add_bus_options, bus_config, config_option
+from agents.node import AgentNodeConfig, main
+from bus.shell import add_bus_options, bus_config, config_option, run_node
 
 
 def parse(argv: list[str] | None = None) -> AgentNodeConfig:
@@ -42,4 +42,4 @@ def parse(argv: list[str] | None = None) -> AgentNodeConfig:
 
 
 if __name__ == "__main__":
-    sys.exit(run(parse()))
+    sys.exit(run_node("agent", main, parse()))

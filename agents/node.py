@@ -24,7 +24,7 @@ from agents.controllers import Controller, ControllerConfig, agent_rng, create_c
 from agents.errors import AgentsError
 from agents.shapes import shape_from_spec
 from bus import keys
-from bus.errors import BusError, MessageError
+from bus.errors import MessageError
 from bus.messages import Event, Sensor
 from bus.runconfig import RunConfig
 from bus.session import BusConfig
@@ -157,12 +157,3 @@ def main(cfg: AgentNodeConfig) -> int:
         f"max rss {resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024:.1f} MB",
     )
     return 0
-
-
-def run(cfg: AgentNodeConfig) -> int:
-    """``main`` with bus errors reported as one line (exit 1)."""
-    try:
-        return main(cfg)
-    except BusError as exc:
-        log(f"agent {cfg.agent}", str(exc))
-        return 1

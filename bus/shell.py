@@ -14,7 +14,9 @@ import signal
 import sys
 import threading
 import time
+from collections.abc import Callable
 from pathlib import Path
+from typing import TypeVar
 
 import zenoh
 
@@ -23,6 +25,8 @@ from bus.errors import BusError
 from bus.messages import pack, unpack
 from bus.runconfig import RunConfig
 from bus.session import BusConfig, SessionError, open_session
+
+T = TypeVar("T")
 
 
 class StopFlag:
@@ -139,6 +143,15 @@ def read_config_file(path: str | Path) -> RunConfig:
     except (OSError, json.JSONDecodeError) as exc:
         raise BusError(f"cannot read run configuration {path}: {exc}") from exc
     return RunConfig.from_wire(data)
+
+
+def run_node(name: str, main: Callable[[T], int], config: T) -> int:
+    """``main(config)``, with a bus error reported as one line of the node's log (exit 1)."""
+    try:
+        return main(config)
+    except BusError as exc:
+        log(name, str(exc))
+        return 1
 
 
 def log(name: str, text: str) -> None:

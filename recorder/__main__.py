@@ -4,8 +4,7 @@ import argparse
 import sys
 from pathlib import Path
 
-from bus.errors import BusError
-from bus.shell import add_bus_options, bus_config, config_option, log
+from bus.shell import add_bus_options, bus_config, config_option, run_node
 from recorder.node import RecorderNodeConfig, main
 
 
@@ -30,9 +29,4 @@ def parse(argv: list[str] | None = None) -> RecorderNodeConfig:
 
 
 if __name__ == "__main__":
-    config = parse()
-    try:
-        sys.exit(main(config))
-    except BusError as exc:
-        log("recorder", str(exc))
-        sys.exit(1)
+    sys.exit(run_node("recorder", main, parse()))

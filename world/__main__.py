@@ -3,8 +3,7 @@
 import argparse
 import sys
 
-from bus.errors import BusError
-from bus.shell import add_bus_options, bus_config, config_option, log
+from bus.shell import add_bus_options, bus_config, config_option, run_node
 from world.node import WorldNodeConfig, main
 
 
@@ -41,9 +40,4 @@ def parse(argv: list[str] | None = None) -> WorldNodeConfig:
 
 
 if __name__ == "__main__":
-    config = parse()
-    try:
-        sys.exit(main(config))
-    except BusError as exc:
-        log("world", str(exc))
-        sys.exit(1)
+    sys.exit(run_node("world", main, parse()))
