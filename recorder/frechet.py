@@ -374,7 +374,9 @@ def _full_sq(p: np.ndarray, q: np.ndarray, row: np.ndarray, bound: float) -> tup
 
 
 @_jit
-def _pruned_sq(p: np.ndarray, q: np.ndarray, row: np.ndarray, bound: float, wide: bool):
+def _pruned_sq(
+    p: np.ndarray, q: np.ndarray, row: np.ndarray, bound: float, wide: bool
+) -> tuple[float, bool]:
     """The squared distance if <= ``bound``, else inf, and whether the band is wide.
 
     ``wide`` (the answer of the previous call for this pair of curves) picks the sweep:

@@ -152,14 +152,19 @@ def test_pruned_is_planar_only():
 # --- the compiled Nelder-Mead ---------------------------------------------------------
 
 
-def test_compiled_nelder_mead_takes_scipys_path():
-    """Same algorithm, same steps: the early-stopped candidates change no decision."""
+@pytest.mark.parametrize("noise", [0.05, 1.5], ids=["narrow band", "wide band"])
+def test_compiled_nelder_mead_takes_scipys_path(noise):
+    """Same algorithm, same steps: the early-stopped candidates change no decision.
+
+    Small noise keeps the pruned band narrow; large noise makes it most of the table,
+    where the full sweep takes over.
+    """
     rng = np.random.default_rng(2)
     t = np.linspace(0, 1, 60, endpoint=False)
     g = np.stack(
         [np.c_[np.cos(2 * np.pi * (t + s)), np.sin(4 * np.pi * (t + s))] for s in (0, 0.3, 0.6)]
     )
-    x = 1.3 * g[..., ::-1] + 0.2 + rng.normal(scale=0.05, size=g.shape)
+    x = 1.3 * g[..., ::-1] + 0.2 + rng.normal(scale=noise, size=g.shape)
     x, g = checked_batches(x, g)
     z0, step = np.array([1.0, 0.1, 0.0, 0.0]), 0.05
     ours, f, nfev = nelder_mead(x, g, z0, step, xatol=1e-9, fatol=1e-11, maxfev=100_000)
