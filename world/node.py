@@ -239,7 +239,7 @@ class WorldNode:
 
     def realtime(self) -> None:
         """Tick k at t0 + k / rate: apply what has arrived (x(k-1) -> x(k)), publish step k."""
-        clock = RealtimeClock(self.config, self.engine)
+        clock = RealtimeClock(self.engine)
         period = 1.0 / self.config.rate
         t0 = time.monotonic()
         for k in range(self.config.steps + 1):

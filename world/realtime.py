@@ -10,14 +10,13 @@ from __future__ import annotations
 
 from bus.links import DelayQueue
 from bus.messages import Command, Sensor
-from bus.runconfig import RunConfig
 from world.engine import LockstepEngine
 
 
 class RealtimeClock:
     """Delays readings and commands by wall-clock seconds around a world engine."""
 
-    def __init__(self, config: RunConfig, engine: LockstepEngine) -> None:
+    def __init__(self, engine: LockstepEngine) -> None:
         self.engine = engine
         self.links = engine.links
         self._readings = DelayQueue()
