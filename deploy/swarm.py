@@ -69,14 +69,14 @@ class Swarm:
         self.env = {**os.environ, "ZENOH_RUNTIME": os.environ.get("ZENOH_RUNTIME", LEAN_RUNTIME)}
         _compile_packages()
         self.processes: dict[str, subprocess.Popen] = {}
-        self._files: list[IO] = []
+        self.log_files: dict[str, IO] = {}
 
     def _start(self, name: str, args: list[str], stdout_pipe: bool = False) -> subprocess.Popen:
         path = self.logs / f"{name}.log"
         path.write_text("", encoding="utf-8")
         # append mode: the launcher adds the world's stdout lines beside the child's stderr
         log_file = open(path, "a", encoding="utf-8", buffering=1)  # noqa: SIM115
-        self._files.append(log_file)
+        self.log_files[name] = log_file
         process = subprocess.Popen(
             [sys.executable, *args],
             stdout=subprocess.PIPE if stdout_pipe else log_file,
@@ -154,9 +154,8 @@ class Swarm:
         return self.stop(max(0.5, deadline - time.monotonic()))
 
     def close_files(self) -> None:
-        for f in self._files:
+        for f in self.log_files.values():
             f.close()
-        self._files = []
 
 
 def _compile_packages() -> None:
@@ -187,7 +186,7 @@ def run_swarm(
     bar = tqdm(total=config.steps, disable=not options.progress, unit="step", mininterval=0.5)
     try:
         world = swarm.start()
-        world_log = swarm._files[0]
+        world_log = swarm.log_files["world"]
         started = None
         for line in world.stdout:
             if line.startswith("step "):
