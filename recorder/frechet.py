@@ -295,11 +295,12 @@ def _band_sq(p: np.ndarray, q: np.ndarray, row: np.ndarray, bound: float) -> tup
 
 
 @_jit
-def _full_sq(p: np.ndarray, q: np.ndarray, row: np.ndarray, bound: float) -> tuple[float, int]:
-    """``_frechet_sq_2d`` that gives up once a whole row exceeds ``bound``: (value, count).
+def _full_sq(p: np.ndarray, q: np.ndarray, row: np.ndarray, bound: float) -> tuple[float, int, int]:
+    """``_frechet_sq_2d`` that gives up once a whole row exceeds ``bound``.
 
-    The value is inf if the distance exceeds ``bound``; count is the number of cells
-    <= bound seen, which tells whether the band of ``_band_sq`` would be narrow. For
+    (value, count, cells): the value is inf if the distance exceeds ``bound``; count is
+    the number of cells <= bound seen, which tells whether the band of ``_band_sq`` would
+    be narrow; cells the number computed. For
     curves far apart the band is most of the table and this sweep is the faster one.
     """
     n, m = p.shape[0], q.shape[0]
@@ -367,17 +368,17 @@ def _full_sq(p: np.ndarray, q: np.ndarray, row: np.ndarray, bound: float) -> tup
                 count += left <= bound
                 low = min(low, left)
                 diag = up
-        if low > bound:  # every coupling crosses this row
-            return inf, count
         i += rows
-    return (row[m - 1] if row[m - 1] <= bound else inf), count
+        if low > bound:  # every coupling crosses this row
+            return inf, count, i * m
+    return (row[m - 1] if row[m - 1] <= bound else inf), count, n * m
 
 
 @_jit
 def _pruned_sq(
     p: np.ndarray, q: np.ndarray, row: np.ndarray, bound: float, wide: bool
-) -> tuple[float, bool]:
-    """The squared distance if <= ``bound``, else inf, and whether the band is wide.
+) -> tuple[float, bool, int]:
+    """The squared distance if <= ``bound``, else inf; whether the band is wide; cells.
 
     ``wide`` (the answer of the previous call for this pair of curves) picks the sweep:
     the band (``_band_sq``, about 2.7 ns a cell) or the whole table (``_full_sq``, about
@@ -385,10 +386,10 @@ def _pruned_sq(
     """
     cells = p.shape[0] * q.shape[0]
     if wide:
-        d2, count = _full_sq(p, q, row, bound)
-        return d2, count > WIDE_COUNT * cells
+        d2, count, computed = _full_sq(p, q, row, bound)
+        return d2, count > WIDE_COUNT * cells, computed
     d2, computed = _band_sq(p, q, row, bound)
-    return d2, computed > WIDE_BAND * cells
+    return d2, computed > WIDE_BAND * cells, computed
 
 
 @_jit
@@ -519,6 +520,7 @@ def _agents_similar(
     g_max: float,
     threshold: float,
     wide: np.ndarray,
+    work: np.ndarray,
 ) -> float:
     """The mean of d_F(ps[k], z(gs[k])), each agent's distance into ``out``; or inf.
 
@@ -530,7 +532,8 @@ def _agents_similar(
     upper bound (else the greedy coupling's) and the share of the threshold an agent may
     still use bound the pruned table. Every value up to the threshold is exact (to
     1e-12 relative at a tie); a threshold of inf computes all. ``wide[k]`` says whether
-    agent k's band was wide last time (then the four-row sweep is used); it is updated.
+    agent k's band was wide last time (then the whole table is swept); it is updated.
+    ``work[0]`` counts the table cells computed.
     """
     n_agents = ps.shape[0]
     inf = np.inf
@@ -566,9 +569,11 @@ def _agents_similar(
             if allow * allow < bound:
                 bound = allow * allow
                 by_threshold = True
-        d2, wide[k] = _pruned_sq(p, q, row, bound, wide[k])
+        d2, wide[k], cells = _pruned_sq(p, q, row, bound, wide[k])
+        work[0] += cells
         if d2 == inf and not by_threshold:  # rounding beat the reference bound
-            d2, wide[k] = _pruned_sq(p, q, row, _greedy_sq(p, q), wide[k])
+            d2, wide[k], cells = _pruned_sq(p, q, row, _greedy_sq(p, q), wide[k])
+            work[0] += cells
         if d2 == inf:
             return inf
         d = math.sqrt(d2)
@@ -585,7 +590,8 @@ def _similar(ps: np.ndarray, gs: np.ndarray, z: np.ndarray, out: np.ndarray) -> 
     q = np.empty((gs.shape[1], 2))
     row = np.empty(gs.shape[1])
     wide = np.zeros(ps.shape[0], dtype=np.bool_)
-    return _agents_similar(ps, gs, z, q, row, out, z, np.empty(0), 0.0, np.inf, wide)
+    work = np.zeros(1)
+    return _agents_similar(ps, gs, z, q, row, out, z, np.empty(0), 0.0, np.inf, wide, work)
 
 
 @_jit
@@ -597,7 +603,7 @@ def _nelder_mead(
     xatol: float,
     fatol: float,
     maxfev: int,
-) -> tuple[np.ndarray, float, int]:
+) -> tuple[np.ndarray, float, int, float]:
     """Nelder-Mead on the mean distance from z0 with an axis simplex of size ``step``.
 
     The algorithm and stopping rule of ``scipy.optimize.minimize(method="Nelder-Mead")``
@@ -621,15 +627,18 @@ def _nelder_mead(
     dist = np.empty((dim + 1, n_agents))
     no_ref = np.empty(0)
     wide = np.zeros(n_agents, dtype=np.bool_)
+    work = np.zeros(1)
     for v in range(dim + 1):
         sim[v] = z0
         if v > 0:
             sim[v, v - 1] += step
             fsim[v] = _agents_similar(
-                ps, gs, sim[v], q, row, dist[v], sim[0], dist[0], g_max, inf, wide
+                ps, gs, sim[v], q, row, dist[v], sim[0], dist[0], g_max, inf, wide, work
             )
         else:
-            fsim[v] = _agents_similar(ps, gs, sim[v], q, row, dist[v], z0, no_ref, g_max, inf, wide)
+            fsim[v] = _agents_similar(
+                ps, gs, sim[v], q, row, dist[v], z0, no_ref, g_max, inf, wide, work
+            )
     nfev = dim + 1
     centre = np.empty(dim)
     x_try = np.empty(dim)
@@ -667,13 +676,13 @@ def _nelder_mead(
         worst = sim[dim]
         for c in range(dim):
             x_try[c] = 2.0 * centre[c] - worst[c]
-        fr = _agents_similar(ps, gs, x_try, q, row, d_try, ref, ref_d, g_max, fsim[dim], wide)
+        fr = _agents_similar(ps, gs, x_try, q, row, d_try, ref, ref_d, g_max, fsim[dim], wide, work)
         nfev += 1
         shrink = False
         if fr < fsim[0]:
             for c in range(dim):
                 x_alt[c] = 3.0 * centre[c] - 2.0 * worst[c]
-            fe = _agents_similar(ps, gs, x_alt, q, row, d_alt, ref, ref_d, g_max, fr, wide)
+            fe = _agents_similar(ps, gs, x_alt, q, row, d_alt, ref, ref_d, g_max, fr, wide, work)
             nfev += 1
             if fe < fr:
                 sim[dim], fsim[dim], dist[dim] = x_alt, fe, d_alt
@@ -684,7 +693,7 @@ def _nelder_mead(
         elif fr < fsim[dim]:
             for c in range(dim):
                 x_alt[c] = 1.5 * centre[c] - 0.5 * worst[c]
-            fc = _agents_similar(ps, gs, x_alt, q, row, d_alt, ref, ref_d, g_max, fr, wide)
+            fc = _agents_similar(ps, gs, x_alt, q, row, d_alt, ref, ref_d, g_max, fr, wide, work)
             nfev += 1
             if fc <= fr:
                 sim[dim], fsim[dim], dist[dim] = x_alt, fc, d_alt
@@ -693,7 +702,9 @@ def _nelder_mead(
         else:
             for c in range(dim):
                 x_alt[c] = 0.5 * centre[c] + 0.5 * worst[c]
-            fcc = _agents_similar(ps, gs, x_alt, q, row, d_alt, ref, ref_d, g_max, fsim[dim], wide)
+            fcc = _agents_similar(
+                ps, gs, x_alt, q, row, d_alt, ref, ref_d, g_max, fsim[dim], wide, work
+            )
             nfev += 1
             if fcc < fsim[dim]:
                 sim[dim], fsim[dim], dist[dim] = x_alt, fcc, d_alt
@@ -704,14 +715,14 @@ def _nelder_mead(
                 for c in range(dim):
                     sim[v, c] = sim[0, c] + 0.5 * (sim[v, c] - sim[0, c])
                 fsim[v] = _agents_similar(
-                    ps, gs, sim[v], q, row, dist[v], sim[0], dist[0], g_max, inf, wide
+                    ps, gs, sim[v], q, row, dist[v], sim[0], dist[0], g_max, inf, wide, work
                 )
             nfev += dim
     best = 0
     for v in range(1, dim + 1):
         if fsim[v] < fsim[best]:
             best = v
-    return sim[best].copy(), fsim[best], nfev
+    return sim[best].copy(), fsim[best], nfev, work[0]
 
 
 def frechet_similar(ps: np.ndarray, gs: np.ndarray, z: object) -> np.ndarray:
@@ -739,13 +750,15 @@ def nelder_mead(
     xatol: float = 1e-8,
     fatol: float = 1e-10,
     maxfev: int = 4000,
-) -> tuple[np.ndarray, float, int]:
-    """Compiled Nelder-Mead minimum of the mean distance of ps[k] to z(gs[k]): (z, f, calls).
+) -> tuple[np.ndarray, float, int, int]:
+    """Compiled Nelder-Mead minimum of the mean distance of ps[k] to z(gs[k]).
+
+    (z, f, candidates evaluated, table cells computed).
 
     z = (a, b, x, y) maps g to [[a, -b], [b, a]] g + (x, y). Unchecked inputs, as for
     ``frechet_similar``.
     """
-    z, f, nfev = _nelder_mead(
+    z, f, nfev, cells = _nelder_mead(
         ps, gs, np.asarray(z0, dtype=float), float(step), float(xatol), float(fatol), int(maxfev)
     )
-    return z, float(f), int(nfev)
+    return z, float(f), int(nfev), int(cells)

@@ -56,8 +56,7 @@ from recorder.log import RunLog
 DEFAULT_EFFORT = 1.0
 DEFAULT_SEED = 0
 # the search schedule (see ``search``); steps and tolerances in units of the shape's size
-BUDGET_3X100 = 12_000  # candidates for a period of 3 agents x 100 steps at effort 1
-BUDGET_AGENT_EXPONENT = 1.5  # more agents, a smoother mean: N=10 gets 1,970, N=30 380
+BUDGET_CELLS = 1.45e7  # table cells computed per period at effort 1 (see ``search``)
 COARSE_SHARE = 0.4
 COARSE_SPREAD = 0.1
 COARSE_STEP = 0.05
@@ -305,13 +304,6 @@ def fit_similarity(
     )
 
 
-def search_budget(n_agents: int, n: int, m: int, effort: float = DEFAULT_EFFORT) -> float:
-    """Candidate evaluations for one period: about 12,000 for 3 agents x 100 steps, fewer
-    for more agents (their mean is smoother) and for longer tables (each costs more)."""
-    scale = (3.0 / n_agents) ** BUDGET_AGENT_EXPONENT * (100.0 * 100.0) / (n * m)
-    return effort * BUDGET_3X100 * scale
-
-
 def search(
     x_n: np.ndarray,
     g_n: np.ndarray,
@@ -329,28 +321,34 @@ def search(
     from each start; coarse restarts (perturbation 0.1, in units of the shape's size)
     from the best point so far for 40 % of the budget; fine restarts (0.01) for the rest;
     then a polish (restarts at the best point with a small simplex) until it gains
-    nothing. Restarts stop when the next would overrun ``search_budget`` (keeping one
-    descent's worth for each of two polish rounds); a polish is always done, a second or
-    third only within the budget. Measured against much longer searches (and a
-    differential evolution of 20,000 candidates): at effort 1, 119 of 120 periods of
-    3-agent runs (five shapes, both methods) came within 1e-6 of the best known value,
-    the last within 3e-6; 20 periods of 10- and 30-agent runs, with a sixth and a
-    thirtieth of the budget, within 7e-5. Deterministic for a given seed.
+    nothing. The budget is work: ``effort`` x BUDGET_CELLS table cells computed, about
+    12,000 candidates for 3 agents of a converged formation, fewer where each costs more
+    (more agents, or curves far apart, whose landscape is also smoother). Restarts stop
+    when the next would overrun it, keeping one descent's worth for each of two polish
+    rounds; the first descent and one polish are always done. Measured against much
+    longer searches (and a differential evolution of 20,000 candidates): at effort 1,
+    118 of 120 periods of 3-agent runs (five shapes, both methods) came within 1e-6 of
+    the best value known, the others within 3e-6; 20 periods of 10- and 30-agent runs
+    within 7e-5. Deterministic for a given seed.
     """
     if not effort > 0:
         raise EvaluationError(f"effort must be > 0, got {effort}")
-    budget = search_budget(x_n.shape[0], x_n.shape[1], g_n.shape[1], effort)
+    if not starts:
+        raise EvaluationError("the search needs at least one start")
+    budget = effort * BUDGET_CELLS
     rng = np.random.default_rng(seed)
     used = 0
     best_z, best_f = starts[0], math.inf
+    evaluations = 0
 
     def local(z0: np.ndarray, step: float, tol: float) -> int:
-        nonlocal used, best_z, best_f
-        z, f, n = nelder_mead(x_n, g_n, z0, step, tol, tol * 1e-2)
-        used += n
+        nonlocal used, evaluations, best_z, best_f
+        z, f, n, cells = nelder_mead(x_n, g_n, z0, step, tol, tol * 1e-2)
+        used += cells
+        evaluations += n
         if f < best_f:
             best_z, best_f = z, f
-        return n
+        return cells
 
     for z0 in starts:
         first = local(z0, COARSE_STEP, COARSE_TOL)
@@ -371,7 +369,7 @@ def search(
         local(best_z, POLISH_STEP, POLISH_TOL)
         if not before - best_f > POLISH_GAIN * before:
             break
-    return best_z, best_f, used
+    return best_z, best_f, evaluations
 
 
 @dataclass(frozen=True)

@@ -167,7 +167,7 @@ def test_compiled_nelder_mead_takes_scipys_path(noise):
     x = 1.3 * g[..., ::-1] + 0.2 + rng.normal(scale=noise, size=g.shape)
     x, g = checked_batches(x, g)
     z0, step = np.array([1.0, 0.1, 0.0, 0.0]), 0.05
-    ours, f, nfev = nelder_mead(x, g, z0, step, xatol=1e-9, fatol=1e-11, maxfev=100_000)
+    ours, f, nfev, cells = nelder_mead(x, g, z0, step, xatol=1e-9, fatol=1e-11, maxfev=100_000)
     theirs = minimize(
         lambda z: mean_similar(x, g, z),
         z0,
@@ -183,6 +183,7 @@ def test_compiled_nelder_mead_takes_scipys_path(noise):
     assert np.allclose(ours, theirs.x, rtol=0, atol=1e-12), (ours, theirs.x)
     assert close(f, theirs.fun)
     assert abs(nfev - theirs.nfev) <= 1
+    assert 0 < cells <= nfev * g.shape[0] * g.shape[1] * x.shape[1]
     assert close(f, mean_similar(x, g, ours))
 
 
@@ -192,7 +193,7 @@ def test_nelder_mead_finds_an_exact_similarity():
     a, b, tx, ty = 0.8, 0.6, 1.0, -2.0
     x = np.stack([g[..., 0] * a - g[..., 1] * b + tx, g[..., 0] * b + g[..., 1] * a + ty], -1)
     x, g = checked_batches(x, g)
-    z, f, _ = nelder_mead(x, g, np.array([0.82, 0.57, 0.95, -2.05]), 0.02, 1e-12, 1e-14)
+    z, f, _, cells = nelder_mead(x, g, np.array([0.82, 0.57, 0.95, -2.05]), 0.02, 1e-12, 1e-14)
     assert f < 1e-9
     assert np.allclose(z, [a, b, tx, ty], atol=1e-8)
-    assert math.isfinite(f)
+    assert math.isfinite(f) and cells > 0

@@ -21,7 +21,6 @@ from recorder.metric import (
     period_curves,
     refine,
     run_data,
-    search_budget,
     umeyama,
 )
 
@@ -254,10 +253,14 @@ def test_the_search_never_ends_above_its_start_and_is_reproducible():
         fit_similarity(x, g, effort=0)
 
 
-def test_the_budget_shrinks_with_agents_and_points():
-    assert search_budget(3, 100, 100) == pytest.approx(12_000)
-    assert search_budget(30, 100, 100) < search_budget(10, 100, 100) < search_budget(3, 100, 100)
-    assert search_budget(3, 397, 397) < search_budget(3, 100, 100) / 15
+def test_more_effort_searches_more():
+    gamma = shape_from_spec({"kind": "builtin", "name": "fourier3"})
+    tau = (np.arange(3)[:, None] / 3 + 0.01 * np.arange(100)) % 1.0
+    wobble = 6.0 * np.sin(np.arange(100) * 0.7)[None, :, None]
+    x, g = period_curves(gamma, TRUTH.apply(gamma.points(tau)) + wobble, tau)
+    little, much = fit_similarity(x, g, effort=0.1), fit_similarity(x, g, effort=2.0)
+    assert much.evaluations > 2 * little.evaluations
+    assert much.d <= little.d * (1 + 1e-8)
 
 
 # --- a real run --------------------------------------------------------------------------
