@@ -12,6 +12,7 @@ killed before ``finish()`` is read up to its last complete chunk
 
 from __future__ import annotations
 
+import functools
 import json
 import struct
 from collections.abc import Iterator
@@ -134,7 +135,15 @@ class RunLog:
     truncated: bool = False
 
     def on(self, topic: str) -> Iterator[LogMessage]:
-        return (m for m in self.messages if m.topic == topic)
+        """The messages of one topic, in file order."""
+        return iter(self._by_topic.get(topic, ()))
+
+    @functools.cached_property
+    def _by_topic(self) -> dict[str, list[LogMessage]]:
+        by_topic: dict[str, list[LogMessage]] = {}
+        for m in self.messages:
+            by_topic.setdefault(m.topic, []).append(m)
+        return by_topic
 
     def states(self) -> list[WorldState]:
         """The world states in step order (a repeated step keeps its first state)."""
