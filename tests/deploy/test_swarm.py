@@ -203,13 +203,14 @@ def test_ctrl_c_shuts_everything_down_within_5_seconds(tmp_path):
 
 def test_malformed_messages_are_dropped_and_counted(tmp_path):
     """A rogue publisher on the agents' keys: nothing crashes, no NaN reaches the world."""
-    config = RunConfig(run_id="rogue", n_agents=3, steps=2000)
+    config = RunConfig(run_id="rogue", n_agents=3, steps=4000)  # outlasts the rogue
     port = 17000 + os.getpid() % 1000
     result = {}
 
     def rogue():
         time.sleep(1.5)
         with open_session(spoke_config(port, mode="client")) as session:
+            time.sleep(0.5)  # a fresh client learns where the subscribers are before it puts
             for payload in (
                 b"\xc1garbage",
                 pack({"k": 5, "v": [math.nan, 0.0]}),
@@ -219,7 +220,7 @@ def test_malformed_messages_are_dropped_and_counted(tmp_path):
                 for i in range(3):
                     session.put(keys.cmd("rogue", i), payload)
                     session.put(keys.sensor("rogue", i), payload)
-            time.sleep(0.2)
+            time.sleep(0.5)
         result["sent"] = True
 
     thread = threading.Thread(target=rogue)
@@ -233,7 +234,7 @@ def test_malformed_messages_are_dropped_and_counted(tmp_path):
     assert result.get("sent") and res.world_status == 0 and set(res.statuses.values()) == {0}
     log = read_log(tmp_path / "rogue.mcap")
     states = log.states()
-    assert len(states) == 2001 and all(all(s.alive) for s in states)
+    assert len(states) == 4001 and all(all(s.alive) for s in states)
     assert all(math.isfinite(v) for s in states for p in s.pos for v in p)
     events = [Event.decode(m.data) for m in log.on(keys.event("rogue"))]
     drops = {e.kind: e.detail for e in events if e.kind.endswith("drops")}
