@@ -18,12 +18,15 @@ import zenoh
 
 from bus.errors import BusError
 
-#: A ``ZENOH_RUNTIME`` value that launchers may put into a child's environment:
-#: +10-15% throughput and half the threads per process (measured, ZENOH-NOTES.md).
+#: A ``ZENOH_RUNTIME`` value that launchers may put into a child's environment: every
+#: Zenoh task on one thread. Handing rx over to the app runtime gave +10-15% (ZENOH-NOTES.md);
+#: tx too gave +30% more at N = 30 lockstep: an agent's telemetry and command leave in one
+#: write once its callback returns, and a process wakes one thread a message, not two.
+#: A callback must then not block on a full tx queue (an agent puts two small messages).
 #: Nothing here sets it; it must be in the environment before zenoh starts its runtime.
 LEAN_RUNTIME = (
     "(rx:(handover:app),net:(handover:app),acc:(handover:app),"
-    "app:(worker_threads:1),tx:(worker_threads:1))"
+    "app:(worker_threads:1),tx:(handover:app))"
 )
 
 MODES = ("peer", "client")
