@@ -105,21 +105,24 @@ class Method1Controller:
             raise ConfigError(f"Method1Controller built with method = {config.method}")
         self.config = config
         self.shape = shape
+        # read once a step: kept as plain attributes, not derived again each call
+        self._eta, self._alpha = config.eta, config.alpha
+        self._sum_args = (config.lead, config.eta, config.pursuit_terms)
 
     def __call__(self, obs: Sensor) -> tuple[Command, Telemetry]:
-        if obs.heading is None:
+        heading = obs.heading
+        if heading is None:
             raise ObservationError(f"step {obs.k}: Method 1 needs the reading's heading, got nil")
-        cfg = self.config
-        tau = phase(obs.phase0, obs.k, cfg.eta)
-        gx, gy = self.shape.tangent(tau)
-        sx, sy = self.shape.tangent_sum(tau, cfg.lead, cfg.eta, cfg.pursuit_terms)
-        ch, sh = math.cos(obs.heading), math.sin(obs.heading)
+        alpha = self._alpha
+        tau = phase(obs.phase0, obs.k, self._eta)
+        gx, gy, sx, sy = self.shape.tangent_and_sum(tau, *self._sum_args)
+        ch, sh = math.cos(heading), math.sin(heading)
         bx, by = obs.rel
         rx, ry = ch * bx - sh * by, sh * bx + ch * by  # x_n - x_i in the world frame
-        vx = gx + cfg.alpha * (rx - sx)
-        vy = gy + cfg.alpha * (ry - sy)
+        vx = gx + alpha * (rx - sx)
+        vy = gy + alpha * (ry - sy)
         body = (ch * vx + sh * vy, -sh * vx + ch * vy)
-        return Command(k=obs.k, v=body), Telemetry(k=obs.k, tau=tau)
+        return Command(obs.k, body), Telemetry(obs.k, tau)
 
 
 class Method2Controller:
@@ -135,23 +138,24 @@ class Method2Controller:
         self.estimate_lag = config.eta if config.estimator == "matched" else 0.0
         self.correction = 0.0  # c_i(k)
         self.last_achievement: float | None = None
+        self._eta, self._alpha, self._lead = config.eta, config.alpha, config.lead
+        self._sum_args = (config.lead, config.eta, config.pursuit_terms)
 
     def __call__(self, obs: Sensor) -> tuple[Command, Telemetry]:
-        cfg = self.config
-        tau = phase(obs.phase0, obs.k, cfg.eta)
+        alpha = self._alpha
+        tau = phase(obs.phase0, obs.k, self._eta)
         c = self.correction
         cc, sc = math.cos(c), math.sin(c)
-        gx, gy = self.shape.tangent(tau)
-        sx, sy = self.shape.tangent_sum(tau, cfg.lead, cfg.eta, cfg.pursuit_terms)
+        gx, gy, sx, sy = self.shape.tangent_and_sum(tau, *self._sum_args)
         rx, ry = obs.rel
         # u = R(c) gamma' + alpha (r - R(c) S), all in the body frame
-        ux = cc * gx - sc * gy + cfg.alpha * (rx - (cc * sx - sc * sy))
-        uy = sc * gx + cc * gy + cfg.alpha * (ry - (sc * sx + cc * sy))
+        ux = cc * gx - sc * gy + alpha * (rx - (cc * sx - sc * sy))
+        uy = sc * gx + cc * gy + alpha * (ry - (sc * sx + cc * sy))
 
         c_est = achievement = None
         if obs.rel_prev is not None:
             dx, dy = rx - obs.rel_prev[0], ry - obs.rel_prev[1]
-            tx, ty = self.shape.tangent(tau + cfg.lead - self.estimate_lag)
+            tx, ty = self.shape.tangent(tau + self._lead - self.estimate_lag)
             if (
                 math.hypot(dx, dy) > MIN_DIRECTION_LENGTH
                 and math.hypot(tx, ty) > MIN_DIRECTION_LENGTH

@@ -1,8 +1,9 @@
 """Desired closed curves gamma: [0, 1) -> R^2 and their derivatives (SPEC section 2).
 
-Every shape gives a scalar path (``point``, ``tangent``, ``tangent_sum``) in plain
-Python, which is what a controller calls once a step, and a vectorised path
-(``points``, ``tangents``) over numpy arrays for evaluators and plots. numpy is
+Every shape gives a scalar path (``point``, ``tangent``, ``tangent_sum``, and the last
+two at once, ``tangent_and_sum``) in plain Python, which is what a controller calls
+once a step, and a vectorised path (``points``, ``tangents``) over numpy arrays for
+evaluators and plots. numpy is
 imported only by the vectorised path, so an agent process on a small robot does
 not pay for it at start-up.
 
@@ -94,6 +95,15 @@ class Shape:
             sy += dy
         return sx, sy
 
+    def tangent_and_sum(
+        self, t: float, lead: float, step: float, count: int
+    ) -> tuple[float, float, float, float]:
+        """``tangent(t)`` and ``tangent_sum(t, lead, step, count)`` in one call: what a
+        controller needs each step. Subclasses may share the work between the two."""
+        gx, gy = self.tangent(t)
+        sx, sy = self.tangent_sum(t, lead, step, count)
+        return gx, gy, sx, sy
+
     @property
     def size(self) -> float:
         """The diagonal of the curve's bounding box: the scale for tolerances."""
@@ -144,6 +154,7 @@ class FourierShape(Shape):
         object.__setattr__(self, "_zx", zx)
         object.__setattr__(self, "_zy", zy)
         object.__setattr__(self, "_sum_weights", {})
+        object.__setattr__(self, "_fused", {})
 
     @property
     def harmonics(self) -> int:
@@ -176,6 +187,37 @@ class FourierShape(Shape):
             sx += (wx * e).real
             sy += (wy * e).real
         return sx, sy
+
+    def tangent_and_sum(
+        self, t: float, lead: float, step: float, count: int
+    ) -> tuple[float, float, float, float]:
+        """Both from one cos and one sin per harmonic, in real arithmetic.
+
+        Equal to ``tangent`` and ``tangent_sum`` to rounding (tested to 1e-12 of the
+        size); an agent calls this once a step, where every operation counts.
+        """
+        key = (lead, step, count)
+        terms = self._fused.get(key)
+        if terms is None:
+            terms = self._fused[key] = self._fused_terms(lead, step, count)
+        cos, sin = math.cos, math.sin
+        gx = gy = sx = sy = 0.0
+        for w, zxr, zxi, zyr, zyi, wxr, wxi, wyr, wyi in terms:
+            c, s = cos(w * t), sin(w * t)
+            gx += zxr * c - zxi * s
+            gy += zyr * c - zyi * s
+            sx += wxr * c - wxi * s
+            sy += wyr * c - wyi * s
+        return gx, gy, sx, sy
+
+    def _fused_terms(self, lead: float, step: float, count: int) -> tuple:
+        """Per harmonic: 2 pi m, then z_m and the series weight of x and y as (re, im)."""
+        return tuple(
+            (w, zx.real, zx.imag, zy.real, zy.imag, wx.real, wx.imag, wy.real, wy.imag)
+            for (zx, zy), (w, wx, wy) in zip(
+                zip(self._zx, self._zy), self._series(lead, step, count)
+            )
+        )
 
     def _series(self, lead: float, step: float, count: int) -> tuple:
         """Per harmonic m: 2 pi m, and z_m exp(i 2 pi m lead) sum_l exp(-i 2 pi m l step)."""

@@ -103,6 +103,29 @@ def pack(data: dict) -> bytes:
     return msgpack.packb(data, use_bin_type=True)
 
 
+def _unpack_quietly(payload: bytes) -> Any:
+    """The msgpack value of ``payload``, or None where ``unpack`` would raise."""
+    if len(payload) > MAX_MESSAGE_BYTES:
+        return None
+    try:
+        return msgpack.unpackb(payload, raw=False, strict_map_key=False)
+    except (ValueError, msgpack.ExtraData, msgpack.FormatError, msgpack.StackError):
+        return None
+
+
+def _finite_pair(value: Any) -> bool:
+    """A list of two finite floats, as msgpack decodes ``[x, y]`` (``x - x`` is 0 only
+    for finite x)."""
+    return (
+        type(value) is list
+        and len(value) == 2
+        and type(value[0]) is float
+        and type(value[1]) is float
+        and value[0] - value[0] == 0.0
+        and value[1] - value[1] == 0.0
+    )
+
+
 class Record:
     """Symmetric encode/decode around ``to_wire`` and ``from_wire``."""
 
@@ -143,6 +166,32 @@ class Sensor(Record):
         }
 
     @classmethod
+    def decode(cls, payload: bytes) -> Sensor:
+        """``from_wire(unpack(payload))``, with a fast path for a reading as the world
+        sends it (every number a finite float, k an int >= 0); anything else, valid or
+        not, takes the reference path, which also names what is wrong."""
+        data = _unpack_quietly(payload)
+        if type(data) is dict:
+            k, t, rel, prev = data.get("k"), data.get("t"), data.get("rel"), data.get("rel_prev")
+            heading, phase0 = data.get("heading"), data.get("phase0")
+            if (
+                type(k) is int
+                and k >= 0
+                and type(t) is float
+                and t - t == 0.0
+                and type(phase0) is float
+                and phase0 - phase0 == 0.0
+                and _finite_pair(rel)
+                and (prev is None or _finite_pair(prev))
+                and (heading is None or (type(heading) is float and heading - heading == 0.0))
+            ):
+                return cls(
+                    k, t, (rel[0], rel[1]), None if prev is None else (prev[0], prev[1]),
+                    heading, phase0,
+                )  # fmt: skip
+        return cls.from_wire(unpack(payload))
+
+    @classmethod
     def from_wire(cls, data: dict) -> Sensor:
         return cls(
             k=_int(data, "k"),
@@ -163,6 +212,23 @@ class Command(Record):
 
     def to_wire(self) -> dict:
         return {"k": self.k, "v": list(self.v)}
+
+    @classmethod
+    def decode(cls, payload: bytes) -> Command:
+        """``from_wire(unpack(payload))``, with a fast path for a well-formed command (the
+        world decodes N of them a step); anything else takes the reference path."""
+        data = _unpack_quietly(payload)
+        if type(data) is dict:
+            k, v = data.get("k"), data.get("v")
+            if (
+                type(k) is int
+                and k >= 0
+                and _finite_pair(v)
+                and abs(v[0]) <= MAX_DISPLACEMENT
+                and abs(v[1]) <= MAX_DISPLACEMENT
+            ):
+                return cls(k, (v[0], v[1]))
+        return cls.from_wire(unpack(payload))
 
     @classmethod
     def from_wire(cls, data: dict) -> Command:

@@ -155,3 +155,13 @@ def test_unknown_names_and_specs():
         shape_from_spec({"kind": "spline"})
     with pytest.raises(ShapeError, match="unknown shape"):
         builtin_shape("hexagon")
+
+
+@pytest.mark.parametrize("name", BUILTIN_NAMES)
+def test_tangent_and_sum_is_tangent_and_tangent_sum(name):
+    shape = builtin_shape(name)
+    scale = max(1.0, shape.size) * 10
+    for t in (0.0, 0.013, 0.25, 0.5, 0.731, 0.999):
+        fused = shape.tangent_and_sum(t, 1 / 30, 0.01, 3)
+        apart = (*shape.tangent(t), *shape.tangent_sum(t, 1 / 30, 0.01, 3))
+        assert fused == pytest.approx(apart, abs=1e-12 * scale)

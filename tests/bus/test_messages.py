@@ -75,3 +75,51 @@ def test_malformed_sensor_and_state():
         WorldState.from_wire({**state, "alive": [1, 0]})
     with pytest.raises(MessageError, match="rotated"):
         Telemetry.from_wire({**RECORDS[3].to_wire(), "rotated": 1})
+
+
+def _reference(cls, payload):
+    """What the validating reference path (``from_wire(unpack(...))``) makes of a payload."""
+    from bus.messages import unpack
+
+    try:
+        return cls.from_wire(unpack(payload))
+    except MessageError as exc:
+        return exc.reason
+
+
+def _fast(cls, payload):
+    try:
+        return cls.decode(payload)
+    except MessageError as exc:
+        return exc.reason
+
+
+def _sensor_variants():
+    good = RECORDS[0].to_wire()
+    values = [
+        0, 1, -1, 2.5, -0.0, 1e308, math.inf, -math.inf, math.nan, True, None, "x",
+        [1.0, 2.0], [1.0], [1, 2.0], [1.0, math.nan], [math.inf, 1.0], (1.0, 2.0), {"a": 1},
+    ]  # fmt: skip
+    yield good
+    for name in good:
+        for value in values:
+            yield {**good, name: value}
+        yield {key: val for key, val in good.items() if key != name}
+    yield {**good, "extra": 1}
+
+
+@pytest.mark.parametrize("cls", [Sensor, Command])
+def test_fast_decode_agrees_with_the_reference(cls):
+    """The fast path returns what the reference returns, or falls back to it."""
+    payloads = [msgpack.packb(v) for v in _sensor_variants()]
+    payloads += [
+        msgpack.packb({"k": k, "v": v})
+        for k in (0, 3, -1, 1.0, True, None)
+        for v in ([0.1, -0.2], [1e7, 0.0], [0.0, -1e6], [1, 2], [math.nan, 0.0], [0.1], None)
+    ]
+    payloads += [b"", b"\xc1", msgpack.packb([1, 2]), msgpack.packb(3.0), b"\x81" * 10]
+    rng = __import__("random").Random(7)
+    for _ in range(300):
+        payloads.append(bytes(rng.randrange(256) for _ in range(rng.randrange(1, 40))))
+    for payload in payloads:
+        assert _fast(cls, payload) == _reference(cls, payload), payload
