@@ -14,8 +14,6 @@ from __future__ import annotations
 
 import math
 
-import numpy as np
-
 from bus.links import LinkEmulator, LinkTable
 from bus.messages import Command, Sensor, WorldState
 from bus.runconfig import RunConfig
@@ -54,7 +52,7 @@ class LockstepEngine:
         return WorldState(
             k=k,
             t=k * self.model.dt if t is None else t,
-            pos=tuple(map(tuple, self.model.positions.tolist())),
+            pos=self.model.position_pairs(),
             psi=tuple(self.model.psi.tolist()),
             alive=tuple(self.alive),
             last_cmd=tuple(self._last_cmd),
@@ -113,7 +111,7 @@ class LockstepEngine:
         if now is None:
             now = k
         n = self.n_agents
-        u = np.zeros((n, 2))
+        u: list[tuple[float, float]] = [(0.0, 0.0)] * n
         for i in range(n):
             pending = self._pending_up[i]
             if pending:

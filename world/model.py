@@ -9,6 +9,7 @@ displacement that the world applies as x_i += R(psi_i) u_i.
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 
 import numpy as np
 
@@ -34,7 +35,12 @@ def draw_frames(n_agents: int, seed: int, frame_spread: float = math.pi) -> np.n
 
 
 class WorldModel:
-    """Positions, body frames and the sensor model of N rovers."""
+    """Positions, body frames and the sensor model of N rovers.
+
+    The step (``observe``, ``apply``) is a loop over plain floats: at the N of a swarm
+    (tens of rovers) it costs a fraction of numpy's per-call overhead, and it gives the
+    same bits as the vectorised formulas, which the tests hold it to.
+    """
 
     def __init__(
         self, positions: np.ndarray, psi: np.ndarray, *, with_heading: bool, dt: float = 0.05
@@ -49,12 +55,13 @@ class WorldModel:
             )
         if not (np.isfinite(positions).all() and np.isfinite(psi).all()):
             raise WorldError("world positions and frames must be finite")
-        self.positions = positions
-        self.previous: np.ndarray | None = None
+        self._xy: list[tuple[float, float]] = [(x, y) for x, y in positions.tolist()]
+        self._previous: list[tuple[float, float]] | None = None
         self.psi = psi
         self.with_heading = with_heading
         self.dt = dt
-        self._cos, self._sin = np.cos(psi), np.sin(psi)
+        # rotations as (cos, sin) of each frame, computed once, as numpy computes them
+        self._rotation = list(zip(np.cos(psi).tolist(), np.sin(psi).tolist()))
         self._heading = psi.tolist()
         self._phase0 = [initial_phase(i, n) for i in range(n)]
 
@@ -69,39 +76,49 @@ class WorldModel:
 
     @property
     def n_agents(self) -> int:
-        return len(self.positions)
+        return len(self._xy)
 
-    def _to_body(self, v: np.ndarray) -> np.ndarray:
-        """R(-psi_i) v_i for every row."""
-        c, s = self._cos, self._sin
-        return np.stack([c * v[:, 0] + s * v[:, 1], -s * v[:, 0] + c * v[:, 1]], axis=1)
+    @property
+    def positions(self) -> np.ndarray:
+        """x_i, shape (N, 2), world frame (a copy)."""
+        return np.array(self._xy)
+
+    def position_pairs(self) -> tuple[tuple[float, float], ...]:
+        """x_i as (x, y) pairs, what ``world/state`` carries."""
+        return tuple(self._xy)
+
+    def _to_body(self, i: int, dx: float, dy: float) -> tuple[float, float]:
+        """R(-psi_i) (dx, dy)."""
+        c, s = self._rotation[i]
+        return (c * dx + s * dy, -s * dx + c * dy)
 
     def observe(self, k: int) -> list[Sensor]:
-        """Every rover's reading at step k (SPEC section 8, the ``sensor`` message)."""
-        x = self.positions
-        rel = self._to_body(np.roll(x, -1, axis=0) - x).tolist()
-        if self.previous is None:
-            rel_prev = [None] * len(x)
-        else:
-            rel_prev = self._to_body(np.roll(self.previous, -1, axis=0) - x).tolist()
-        t = k * self.dt
-        heading = self._heading if self.with_heading else [None] * len(x)
-        return [
-            Sensor(
-                k=k,
-                t=t,
-                rel=tuple(r),
-                rel_prev=None if p is None else tuple(p),
-                heading=h,
-                phase0=p0,
-            )
-            for r, p, h, p0 in zip(rel, rel_prev, heading, self._phase0)
-        ]
+        """Every rover's reading at step k (SPEC section 8, the ``sensor`` message).
 
-    def apply(self, body_displacements: np.ndarray) -> None:
+        ``rel`` is x_n(k) - x_i(k) and ``rel_prev`` is x_n(k-1) - x_i(k), in i's body frame.
+        """
+        xy, previous, n = self._xy, self._previous, len(self._xy)
+        t = k * self.dt
+        readings = []
+        for i in range(n):
+            x, y = xy[i]
+            nx, ny = xy[(i + 1) % n]
+            rel = self._to_body(i, nx - x, ny - y)
+            rel_prev = None
+            if previous is not None:
+                px, py = previous[(i + 1) % n]
+                rel_prev = self._to_body(i, px - x, py - y)
+            heading = self._heading[i] if self.with_heading else None
+            readings.append(Sensor(k, t, rel, rel_prev, heading, self._phase0[i]))
+        return readings
+
+    def apply(self, body_displacements: Sequence[Sequence[float]]) -> None:
         """x_i += R(psi_i) u_i for every rover; a zero row leaves a rover where it is."""
-        u = np.asarray(body_displacements, dtype=float)
-        c, s = self._cos, self._sin
-        world = np.stack([c * u[:, 0] - s * u[:, 1], s * u[:, 0] + c * u[:, 1]], axis=1)
-        self.previous = self.positions
-        self.positions = self.positions + world
+        if len(body_displacements) != len(self._xy):
+            raise WorldError(
+                f"{len(body_displacements)} displacements for {len(self._xy)} rovers"
+            )
+        moved = []
+        for (x, y), (c, s), (ux, uy) in zip(self._xy, self._rotation, body_displacements):
+            moved.append((x + (c * ux - s * uy), y + (s * ux + c * uy)))
+        self._previous, self._xy = self._xy, moved
