@@ -21,6 +21,7 @@ from pathlib import Path
 from typing import IO
 
 import numpy as np
+import orjson
 from mcap.exceptions import McapError
 from mcap.records import Channel, Message, Metadata
 from mcap.stream_reader import StreamReader
@@ -94,8 +95,8 @@ class LogWriter:
         self.count += 1
         if topic == self._state_topic:
             try:  # the JSON copy is for viewing; a malformed state is logged as it came
-                state = json.dumps(unpack(payload)).encode()
-            except (MessageError, TypeError, ValueError):
+                state = orjson.dumps(unpack(payload))
+            except (MessageError, TypeError, ValueError):  # orjson's errors are TypeErrors
                 return
             self._writer.add_message(self._state_json, log_time, state, publish, sequence)
 
