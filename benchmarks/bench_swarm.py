@@ -6,8 +6,11 @@ For each N: steps per second end to end (world, recorder and N agent
 processes), the start-up time until step 0, the per-step latency p50 and p99
 (from the recorder's arrival times of consecutive world states), the maximum
 RSS of one agent process, and the in-process runner's steps per second on the
-same configuration. Bars (issue 4): at N = 30, at least 200 steps/s and ready
-in under 3 s. Exits 1 if a bar is missed.
+same configuration, and the transport floor (``zenoh_floor.py``: the same star and
+message sizes with echo agents), run right after, with the swarm's share of it.
+The machine's speed drifts by a third within minutes here; the share drifts less.
+Bars (issue 4): at N = 30, at least 200 steps/s and ready in under 3 s. Exits 1 if
+a bar is missed.
 """
 
 from __future__ import annotations
@@ -19,6 +22,7 @@ import tempfile
 from pathlib import Path
 
 import numpy as np
+from zenoh_floor import floor_steps_per_second
 
 from bus import keys
 from bus.runconfig import RunConfig
@@ -50,7 +54,7 @@ def main() -> int:
     print(f"lockstep, recorder on, {args.steps} steps, Method 1, fourier1")
     print(
         f"{'N':>4} {'steps/s':>8} {'ready s':>8} {'p50 ms':>7} {'p99 ms':>7} "
-        f"{'agent RSS MB':>13} {'inproc steps/s':>15} {'ratio':>6}"
+        f"{'agent RSS MB':>13} {'inproc steps/s':>15} {'ratio':>6} {'floor':>6} {'share':>6}"
     )
     with tempfile.TemporaryDirectory() as tmp:
         for n in sizes:
@@ -65,11 +69,12 @@ def main() -> int:
             lat = step_latencies_ms(out, config.run_id)
             inproc = run_inproc(config, Path(tmp) / f"inproc{n}.mcap")
             inproc_rate = args.steps / inproc.times.total
+            floor = floor_steps_per_second(n, args.steps)
             print(
                 f"{n:>4} {rate:>8.0f} {result.ready_seconds:>8.2f} "
                 f"{np.percentile(lat, 50):>7.2f} {np.percentile(lat, 99):>7.2f} "
                 f"{agent_rss_mb(result.logs):>13.1f} {inproc_rate:>15.0f} "
-                f"{inproc_rate / rate:>5.1f}x"
+                f"{inproc_rate / rate:>5.1f}x {floor:>6.0f} {rate / floor:>5.0%}"
             )
             if n == 30:
                 if rate < BAR_STEPS_PER_SECOND:
