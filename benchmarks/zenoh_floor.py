@@ -3,7 +3,7 @@
 A hub (where the world would be) publishes a world/state and N sensor messages
 a step and waits for N commands; N echo agents answer each reading with a
 telemetry and a command message; a recorder subscribes to everything and counts.
-Same processes, topology, Zenoh settings and message sizes as the swarm, but the
+Same processes, topology, Zenoh settings (runtimes included) and message sizes as the swarm, but the
 Python in each callback is a few byte operations. Its steps per second bound what
 the swarm can reach on this machine at this moment, so a benchmark that prints it
 beside the swarm's figure gives a ratio that the machine's load changes less.
@@ -22,7 +22,14 @@ import time
 
 import zenoh
 
-from bus.session import LEAN_RUNTIME, free_tcp_port, hub_config, open_session, spoke_config
+from bus.session import (
+    HUB_RUNTIME,
+    SPOKE_RUNTIME,
+    free_tcp_port,
+    hub_config,
+    open_session,
+    spoke_config,
+)
 
 PREFIX = "floor"
 # payload sizes of the swarm's messages at N = 30 (bytes, msgpack)
@@ -116,9 +123,10 @@ def hub(port: int, n: int, steps: int) -> float:
 def floor_steps_per_second(n: int, steps: int = 1000) -> float:
     """Start the hub, the recorder and n echo agents as processes; the hub's steps/s."""
     port = free_tcp_port()
-    env = {**os.environ, "ZENOH_RUNTIME": os.environ.get("ZENOH_RUNTIME", LEAN_RUNTIME)}
+    hub_env = {**os.environ, "ZENOH_RUNTIME": os.environ.get("ZENOH_RUNTIME", HUB_RUNTIME)}
+    env = {**os.environ, "ZENOH_RUNTIME": os.environ.get("ZENOH_RUNTIME", SPOKE_RUNTIME)}
     me = [sys.executable, __file__]
-    hub_process = subprocess.Popen([*me, "hub", str(port), str(n), str(steps)], env=env,
+    hub_process = subprocess.Popen([*me, "hub", str(port), str(n), str(steps)], env=hub_env,
                                    stdout=subprocess.PIPE, text=True)  # fmt: skip
     time.sleep(0.3)  # the spokes are clients: the hub must listen first
     spokes = [subprocess.Popen([*me, "recorder", str(port)], env=env)]

@@ -18,15 +18,22 @@ import zenoh
 
 from bus.errors import BusError
 
-#: A ``ZENOH_RUNTIME`` value that launchers may put into a child's environment: every
-#: Zenoh task on one thread. Handing rx over to the app runtime gave +10-15% (ZENOH-NOTES.md);
-#: tx too gave +30% more at N = 30 lockstep: an agent's telemetry and command leave in one
-#: write once its callback returns, and a process wakes one thread a message, not two.
-#: A callback must then not block on a full tx queue (an agent puts two small messages).
-#: Nothing here sets it; it must be in the environment before zenoh starts its runtime.
-LEAN_RUNTIME = (
+#: ``ZENOH_RUNTIME`` values that launchers may put into a child's environment (nothing
+#: here sets them; they must be in the environment before zenoh starts its runtime).
+#: Handing rx over to the app runtime gave +10-15% (ZENOH-NOTES.md). A spoke (agent,
+#: recorder) hands tx over too, every Zenoh task on one thread: +30% at N = 30 lockstep,
+#: as an agent's telemetry and command leave in one write once its callback returns.
+#: Its callbacks must then never block on a full tx queue (an agent puts two small
+#: messages a reading). The hub keeps a tx thread: its rx blocks when a slow recorder's
+#: queue is full, and with tx on the same thread nothing would drain it (measured: the
+#: swarm froze and Zenoh closed the links after 5 s).
+SPOKE_RUNTIME = (
     "(rx:(handover:app),net:(handover:app),acc:(handover:app),"
     "app:(worker_threads:1),tx:(handover:app))"
+)
+HUB_RUNTIME = (
+    "(rx:(handover:app),net:(handover:app),acc:(handover:app),"
+    "app:(worker_threads:1),tx:(worker_threads:1))"
 )
 
 MODES = ("peer", "client")

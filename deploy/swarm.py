@@ -23,7 +23,7 @@ from typing import IO
 from tqdm import tqdm
 
 from bus.runconfig import RunConfig
-from bus.session import LEAN_RUNTIME, free_tcp_port
+from bus.session import HUB_RUNTIME, SPOKE_RUNTIME, free_tcp_port
 from bus.shell import write_config_file
 
 
@@ -66,7 +66,11 @@ class Swarm:
         self.config_file = self.logs / "run.json"
         write_config_file(config, self.config_file)
         self.endpoint = options.endpoint or f"tcp/127.0.0.1:{free_tcp_port()}"
-        self.env = {**os.environ, "ZENOH_RUNTIME": os.environ.get("ZENOH_RUNTIME", LEAN_RUNTIME)}
+        # the user's ZENOH_RUNTIME, if set, for every process; else one per role
+        self.runtime = {
+            role: os.environ.get("ZENOH_RUNTIME", default)
+            for role, default in (("hub", HUB_RUNTIME), ("spoke", SPOKE_RUNTIME))
+        }
         _compile_packages()
         self.processes: dict[str, subprocess.Popen] = {}
         self.log_files: dict[str, IO] = {}
@@ -74,6 +78,7 @@ class Swarm:
     def _start(self, name: str, args: list[str], stdout_pipe: bool = False) -> subprocess.Popen:
         path = self.logs / f"{name}.log"
         path.write_text("", encoding="utf-8")
+        role = "hub" if name == "world" else "spoke"
         # append mode: the launcher adds the world's stdout lines beside the child's stderr
         log_file = open(path, "a", encoding="utf-8", buffering=1)  # noqa: SIM115
         self.log_files[name] = log_file
@@ -82,7 +87,7 @@ class Swarm:
             stdout=subprocess.PIPE if stdout_pipe else log_file,
             stderr=log_file,
             stdin=subprocess.DEVNULL,
-            env=self.env,
+            env={**os.environ, "ZENOH_RUNTIME": self.runtime[role]},
             start_new_session=True,  # Ctrl-C reaches the launcher only; it shuts down in order
             text=True,
         )

@@ -32,6 +32,8 @@ from world.realtime import RealtimeClock
 
 NAME = "world"
 STEP_PRIORITY = 10  # SCHED_FIFO priority of the step thread, where the system allows it
+STALL_LIMIT = 30.0  # seconds a lockstep step waits on a slow bus before agents time out
+PROGRESS_POLL = 0.05  # seconds between looks at a step's answers while it waits
 
 
 def _step_thread_priority() -> None:
@@ -212,16 +214,12 @@ class WorldNode:
             inbox.expect(expected)
             for agent, reading in readings:
                 self.sensor_pubs[agent].put(reading.encode())
-            deadline = time.monotonic() + step_timeout
-            with inbox.changed:
-                while len(inbox.answered) < inbox.needed and not self.stop.is_set():
-                    left = deadline - time.monotonic()
-                    if left <= 0:
-                        break
-                    inbox.changed.wait(left)
-                answered, inbox.expected = inbox.answered, {}
+            answered, stall = self.await_answers(step_timeout)
             if self.stop.is_set():
                 return  # stopped mid-step: the missing commands are not the agents' fault
+            if stall:
+                self.event("stall", k, detail=f"step took {stall:.1f} s; waited for the bus")
+                log(NAME, f"step {k} took {stall:.1f} s: waited for the bus, answers came")
             self.lose_departed(k)
             for agent in sorted(expected):
                 if agent in answered:
@@ -236,6 +234,35 @@ class WorldNode:
             engine.advance(k)
             self.steps_done = k + 1
             self.progress(k)
+
+    def await_answers(self, step_timeout: float) -> tuple[dict[int, Command], float]:
+        """Lockstep: the commands answering this step's readings, and, if the step took
+        longer than ``step_timeout``, how long it took (else 0.0).
+
+        An agent is late when no answer at all has come for ``step_timeout`` and it has
+        not answered. While answers keep coming, or before the first one, the bus is
+        slow (a recorder that cannot keep up holds the hub back), not the agents: the
+        world waits, for at most STALL_LIMIT. A dead agent's token goes at once and a
+        frozen one's after the lease, so neither holds a step for long.
+        """
+        inbox = self.inbox
+        start = last = time.monotonic()
+        count = 0
+        with inbox.changed:
+            while len(inbox.answered) < inbox.needed and not self.stop.is_set():
+                now = time.monotonic()
+                if len(inbox.answered) > count:  # progress: the timeout starts again
+                    count, last = len(inbox.answered), now
+                deadline = start + STALL_LIMIT
+                if count:
+                    deadline = min(deadline, last + step_timeout)
+                if now >= deadline:
+                    break
+                # the callbacks wake this loop only at the last answer: look now and then
+                inbox.changed.wait(min(deadline - now, PROGRESS_POLL))
+            answered, inbox.expected = inbox.answered, {}
+        took = time.monotonic() - start
+        return answered, took if took > step_timeout else 0.0
 
     def realtime(self) -> None:
         """Tick k at t0 + k / rate: apply what has arrived (x(k-1) -> x(k)), publish step k."""

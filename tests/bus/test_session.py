@@ -14,7 +14,8 @@ import zenoh
 from bus import keys
 from bus.errors import BusError
 from bus.session import (
-    LEAN_RUNTIME,
+    HUB_RUNTIME,
+    SPOKE_RUNTIME,
     BusConfig,
     SessionError,
     config_entries,
@@ -224,18 +225,17 @@ def test_free_tcp_port_is_bindable():
         sock.bind(("127.0.0.1", port))
 
 
-def test_lean_runtime_is_a_constant_not_set_at_import():
+def test_runtimes_are_constants_not_set_at_import():
     env = {k: v for k, v in os.environ.items() if k != "ZENOH_RUNTIME"}
     env["PYTHONPATH"] = os.pathsep.join(filter(None, [ROOT, env.get("PYTHONPATH")]))
-    code = (
-        "import os, bus.session as s; print(s.LEAN_RUNTIME); print(os.environ.get('ZENOH_RUNTIME'))"
-    )
+    code = "import os, bus.session; print(os.environ.get('ZENOH_RUNTIME'))"
     out = subprocess.run(
         [sys.executable, "-c", code], env=env, capture_output=True, text=True, timeout=30
     )
     assert out.returncode == 0, out.stderr
-    assert out.stdout.splitlines() == [LEAN_RUNTIME, "None"]
-    assert LEAN_RUNTIME.startswith("(rx:(handover:app)")
+    assert out.stdout.splitlines() == ["None"]
+    assert SPOKE_RUNTIME.endswith("tx:(handover:app))")
+    assert HUB_RUNTIME.endswith("tx:(worker_threads:1))")
 
 
 @pytest.mark.parametrize(

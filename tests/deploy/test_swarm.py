@@ -149,7 +149,7 @@ def test_a_killed_agent_is_noticed_within_a_step(tmp_path):
     assert all(math.isfinite(v) for s in states for p in s.pos for v in p)
 
 
-def start_launcher(run_id, out, agents):
+def start_launcher(run_id, out, agents, *extra):
     """run_swarm.py in the background for a long lockstep run."""
     return subprocess.Popen(
         [
@@ -164,11 +164,50 @@ def start_launcher(run_id, out, agents):
             "--out",
             str(out),
             "--no-progress",
+            *extra,
         ],
         stdout=subprocess.PIPE,
         stderr=subprocess.PIPE,
         text=True,
     )
+
+
+def test_a_paused_world_loses_no_agent(tmp_path):
+    """A world paused longer than the step timeout (a machine that stalls) finds every
+    answer waiting when it resumes: it records a stall and loses no agent. The timeout
+    starts again with each answer, so a slow bus is waited for too."""
+    out = tmp_path / "stall.mcap"
+    launcher = start_launcher("stall", out, 3, "--step-timeout", "0.3")
+    try:
+        wait_for_pid("agents --id 2 --run stall", timeout=20)
+        world = wait_for_pid("world --config .*stall", timeout=5)
+        time.sleep(1.5)
+        # the world keeps a Zenoh tx thread (it must drain while its rx blocks); agents not
+        assert "tx-0" in thread_names(world)
+        assert "tx-0" not in thread_names(pgrep("agents --id 0 --run stall")[0])
+        os.kill(world, signal.SIGSTOP)
+        time.sleep(1.5)
+        os.kill(world, signal.SIGCONT)
+        time.sleep(1.0)
+        launcher.send_signal(signal.SIGINT)
+        launcher.communicate(timeout=10)
+    finally:
+        for pid in pgrep("world --config .*stall"):
+            os.kill(pid, signal.SIGCONT)
+        if launcher.poll() is None:
+            launcher.kill()
+    log = read_log(out)
+    events = [Event.decode(m.data) for m in log.on(keys.event("stall"))]
+    assert not [e for e in events if e.kind in ("agent-timeout", "agent-lost")], events
+    stalls = [e for e in events if e.kind == "stall"]
+    assert len(stalls) == 1 and stalls[0].detail.startswith("step took 1."), stalls
+    states = log.states()
+    assert states[-1].k > stalls[0].k + 50  # the run went on after it
+    assert all(all(s.alive) for s in states)
+
+
+def thread_names(pid):
+    return {p.read_text().strip() for p in Path(f"/proc/{pid}/task").glob("*/comm")}
 
 
 def pgrep(pattern):
