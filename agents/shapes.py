@@ -3,9 +3,8 @@
 Every shape gives a scalar path (``point``, ``tangent``, ``tangent_sum``, and the last
 two at once, ``tangent_and_sum``) in plain Python, which is what a controller calls
 once a step, and a vectorised path (``points``, ``tangents``) over numpy arrays for
-evaluators and plots. numpy is
-imported only by the vectorised path, so an agent process on a small robot does
-not pay for it at start-up.
+evaluators and plots. numpy is imported only by the vectorised path, so an agent
+process on a small robot does not pay for it at start-up.
 
 A shape is rebuilt from ``spec()``, a JSON- and msgpack-serialisable dict, with
 ``shape_from_spec``; a user's file is read by ``load_shape``.

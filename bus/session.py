@@ -21,8 +21,9 @@ from bus.errors import BusError
 #: ``ZENOH_RUNTIME`` values that launchers may put into a child's environment (nothing
 #: here sets them; they must be in the environment before zenoh starts its runtime).
 #: Handing rx over to the app runtime gave +10-15% (ZENOH-NOTES.md). A spoke (agent,
-#: recorder) hands tx over too, every Zenoh task on one thread: +30% at N = 30 lockstep,
-#: as an agent's telemetry and command leave in one write once its callback returns.
+#: recorder) hands tx over too, every Zenoh task on one thread: an agent's telemetry and
+#: command then leave in one write once its callback returns, and its CPU per step fell
+#: by a quarter (N = 30 lockstep, about 100 -> 135 steps/s in one measuring window).
 #: Its callbacks must then never block on a full tx queue (an agent puts two small
 #: messages a reading). The hub keeps a tx thread: its rx blocks when a slow recorder's
 #: queue is full, and with tx on the same thread nothing would drain it (measured: the
