@@ -38,6 +38,7 @@ HUB_RUNTIME = (
 )
 
 MODES = ("peer", "client")
+TCP_BUFFER_BYTES = 4 << 20  # the kernel caps it at net.core.rmem_max / wmem_max
 IP_PROTOCOLS = frozenset({"tcp", "udp", "tls", "quic", "ws"})
 PATH_PROTOCOLS = frozenset({"unixsock-stream", "unixpipe", "serial"})
 
@@ -107,6 +108,11 @@ class BusConfig:
     config_file: str | None = None
     multicast_scouting: bool = False
     gossip: bool = False
+    # SO_RCVBUF and SO_SNDBUF of TCP links, bytes (None: the kernel's autotuning). At
+    # N = 30 lockstep the recorder's link, ~2 MB/s in bursts, hit zero windows a dozen
+    # times a run with autotuning, each stalling the whole swarm; 4 MiB removed them
+    # and gave 5-12% more steps/s (three pairs of runs).
+    tcp_buffer: int | None = TCP_BUFFER_BYTES
 
     def __post_init__(self) -> None:
         if self.mode not in MODES:
@@ -123,6 +129,14 @@ class BusConfig:
             value = getattr(self, field)
             if not isinstance(value, bool):
                 raise BusConfigError(f"{field} must be a bool, got {value!r}")
+        if self.tcp_buffer is not None and (
+            isinstance(self.tcp_buffer, bool)
+            or not isinstance(self.tcp_buffer, int)
+            or not 4096 <= self.tcp_buffer <= 1 << 30
+        ):
+            raise BusConfigError(
+                f"tcp_buffer must be None or bytes in [4096, 2**30], got {self.tcp_buffer!r}"
+            )
         if (
             self.mode == "client"
             and not self.connect
@@ -146,6 +160,9 @@ def config_entries(cfg: BusConfig) -> list[tuple[str, str]]:
     ]
     if not on_file or cfg.mode != _DEFAULT.mode:
         entries.append(("mode", json.dumps(cfg.mode)))
+    if cfg.tcp_buffer is not None and (not on_file or cfg.tcp_buffer != _DEFAULT.tcp_buffer):
+        for option in ("so_rcvbuf", "so_sndbuf"):
+            entries.append((f"transport/link/tcp/{option}", json.dumps(cfg.tcp_buffer)))
     if not on_file or cfg.listen:
         entries.append(("listen/endpoints", json.dumps(list(cfg.listen))))
     if not on_file or cfg.connect:

@@ -2,6 +2,7 @@
 
 import json
 import os
+import shutil
 import socket
 import subprocess
 import sys
@@ -16,6 +17,7 @@ from bus.errors import BusError
 from bus.session import (
     HUB_RUNTIME,
     SPOKE_RUNTIME,
+    TCP_BUFFER_BYTES,
     BusConfig,
     SessionError,
     config_entries,
@@ -258,6 +260,9 @@ def test_runtimes_are_constants_not_set_at_import():
         ({"multicast_scouting": "no"}, "multicast_scouting"),
         ({"gossip": 1}, "gossip"),
         ({"mode": "client"}, "connect"),
+        ({"tcp_buffer": 100}, "tcp_buffer"),
+        ({"tcp_buffer": True}, "tcp_buffer"),
+        ({"tcp_buffer": 4.0e6}, "tcp_buffer"),
     ],
 )
 def test_bad_bus_config_names_the_field(kwargs, field):
@@ -282,3 +287,34 @@ def test_good_endpoints_are_accepted():
 def test_bad_ports(port, helper):
     with pytest.raises(BusError, match="port"):
         helper(port)
+
+
+def _receive_buffers(port):
+    """skmem rb (the receive buffer, bytes) of each established TCP socket on ``port``."""
+    out = subprocess.run(
+        ["ss", "-tmnH", "state", "established", f"( sport = :{port} or dport = :{port} )"],
+        capture_output=True, text=True, check=True,
+    ).stdout  # fmt: skip
+    return [int(part.split(",rb")[1].split(",")[0]) for part in out.split("skmem:(")[1:]]
+
+
+@pytest.mark.skipif(shutil.which("ss") is None, reason="needs ss (iproute2)")
+def test_tcp_links_get_the_configured_buffers():
+    """Both ends of a hub-spoke link: the kernel reports twice what was set (its
+    bookkeeping), capped by net.core.rmem_max; autotuning starts far lower."""
+    port = free_tcp_port()
+    with open_session(hub_config(port)), open_session(spoke_config(port, mode="client")):
+        time.sleep(0.3)
+        buffers = _receive_buffers(port)
+    cap = int(Path("/proc/sys/net/core/rmem_max").read_text())
+    assert len(buffers) == 2
+    assert all(rb == 2 * min(TCP_BUFFER_BYTES, cap) for rb in buffers), buffers
+
+
+def test_tcp_buffers_are_left_to_a_config_file_or_to_none(tmp_path):
+    path = tmp_path / "z.json5"
+    path.write_text("{}")
+    assert ("transport/link/tcp/so_rcvbuf", str(TCP_BUFFER_BYTES)) in config_entries(BusConfig())
+    assert not any("so_rcvbuf" in key for key, _ in config_entries(BusConfig(tcp_buffer=None)))
+    on_file = config_entries(BusConfig(config_file=str(path)))
+    assert not any("so_rcvbuf" in key for key, _ in on_file)

@@ -17,7 +17,8 @@ from bus import keys
 from bus.links import LinkTable
 from bus.messages import Command, Event, Telemetry, WorldState, pack
 from bus.runconfig import BETA_STRATEGIES, RunConfig
-from bus.session import open_session, spoke_config
+from bus.session import spoke_config
+from bus.shell import open_when_ready
 from deploy.inproc import run_inproc
 from deploy.swarm import SwarmOptions, run_swarm
 from recorder.log import read_log
@@ -242,14 +243,24 @@ def test_ctrl_c_shuts_everything_down_within_5_seconds(tmp_path):
 
 def test_malformed_messages_are_dropped_and_counted(tmp_path):
     """A rogue publisher on the agents' keys: nothing crashes, no NaN reaches the world."""
-    config = RunConfig(run_id="rogue", n_agents=3, steps=4000)  # outlasts the rogue
+    config = RunConfig(run_id="rogue", n_agents=3, steps=6000)  # outlasts the rogue
     port = 17000 + os.getpid() % 1000
     result = {}
 
     def rogue():
-        time.sleep(1.5)
-        with open_session(spoke_config(port, mode="client")) as session:
-            time.sleep(0.5)  # a fresh client learns where the subscribers are before it puts
+        with open_when_ready(spoke_config(port, mode="client"), timeout=30) as session:
+            events = session.declare_subscriber(keys.event("rogue"))
+            deadline = time.monotonic() + 30
+            while time.monotonic() < deadline:  # run-start: every process is on the bus
+                sample = events.try_recv()
+                if (
+                    sample is not None
+                    and Event.decode(sample.payload.to_bytes()).kind == "run-start"
+                ):
+                    break
+                time.sleep(0.01)
+            events.undeclare()
+            time.sleep(0.3)  # a fresh client learns where the subscribers are before it puts
             for payload in (
                 b"\xc1garbage",
                 pack({"k": 5, "v": [math.nan, 0.0]}),
@@ -273,7 +284,7 @@ def test_malformed_messages_are_dropped_and_counted(tmp_path):
     assert result.get("sent") and res.world_status == 0 and set(res.statuses.values()) == {0}
     log = read_log(tmp_path / "rogue.mcap")
     states = log.states()
-    assert len(states) == 4001 and all(all(s.alive) for s in states)
+    assert len(states) == config.steps + 1 and all(all(s.alive) for s in states)
     assert all(math.isfinite(v) for s in states for p in s.pos for v in p)
     events = [Event.decode(m.data) for m in log.on(keys.event("rogue"))]
     drops = {e.kind: e.detail for e in events if e.kind.endswith("drops")}
