@@ -249,17 +249,13 @@ def test_malformed_messages_are_dropped_and_counted(tmp_path):
 
     def rogue():
         with open_when_ready(spoke_config(port, mode="client"), timeout=30) as session:
-            events = session.declare_subscriber(keys.event("rogue"))
+            # the world's states flow once every process is on the bus; unlike run-start,
+            # they cannot all go by before this subscriber is in place
+            states = session.declare_subscriber(keys.world_state("rogue"))
             deadline = time.monotonic() + 30
-            while time.monotonic() < deadline:  # run-start: every process is on the bus
-                sample = events.try_recv()
-                if (
-                    sample is not None
-                    and Event.decode(sample.payload.to_bytes()).kind == "run-start"
-                ):
-                    break
+            while states.try_recv() is None and time.monotonic() < deadline:
                 time.sleep(0.01)
-            events.undeclare()
+            states.undeclare()
             time.sleep(0.3)  # a fresh client learns where the subscribers are before it puts
             for payload in (
                 b"\xc1garbage",
