@@ -204,6 +204,7 @@ class WorldNode:
     def lockstep(self) -> None:
         engine, inbox = self.engine, self.inbox
         step_timeout = self.config.step_timeout
+        step_end = time.monotonic()
         for k in range(self.config.steps):
             if self.stop.is_set():
                 return
@@ -214,12 +215,14 @@ class WorldNode:
             inbox.expect(expected)
             for agent, reading in readings:
                 self.sensor_pubs[agent].put(reading.encode())
-            answered, stall = self.await_answers(step_timeout)
+            answered = self.await_answers(step_timeout)
             if self.stop.is_set():
                 return  # stopped mid-step: the missing commands are not the agents' fault
-            if stall:
-                self.event("stall", k, detail=f"step took {stall:.1f} s; waited for the bus")
-                log(NAME, f"step {k} took {stall:.1f} s: waited for the bus, answers came")
+            now = time.monotonic()
+            took, step_end = now - step_end, now  # since the last step's answers: all of it
+            if took > step_timeout:
+                self.event("stall", k, detail=f"step took {took:.1f} s")
+                log(NAME, f"step {k} took {took:.1f} s, more than the step timeout")
             self.lose_departed(k)
             for agent in sorted(expected):
                 if agent in answered:
@@ -235,9 +238,8 @@ class WorldNode:
             self.steps_done = k + 1
             self.progress(k)
 
-    def await_answers(self, step_timeout: float) -> tuple[dict[int, Command], float]:
-        """Lockstep: the commands answering this step's readings, and, if the step took
-        longer than ``step_timeout``, how long it took (else 0.0).
+    def await_answers(self, step_timeout: float) -> dict[int, Command]:
+        """Lockstep: the commands answering this step's readings, by agent.
 
         An agent is late when no answer at all has come for ``step_timeout`` and it has
         not answered. While answers keep coming, or before the first one, the bus is
@@ -261,8 +263,7 @@ class WorldNode:
                 # the callbacks wake this loop only at the last answer: look now and then
                 inbox.changed.wait(min(deadline - now, PROGRESS_POLL))
             answered, inbox.expected = inbox.answered, {}
-        took = time.monotonic() - start
-        return answered, took if took > step_timeout else 0.0
+        return answered
 
     def realtime(self) -> None:
         """Tick k at t0 + k / rate: apply what has arrived (x(k-1) -> x(k)), publish step k."""
