@@ -4,7 +4,7 @@
 
 For each N: steps per second end to end (world, recorder and N agent
 processes), the start-up time until step 0, the per-step latency p50 and p99
-(from the recorder's arrival times of consecutive world states), the maximum
+(as the world measured them), the maximum
 RSS of one agent process, and the in-process runner's steps per second on the
 same configuration, and the transport floor (``zenoh_floor.py``: the same star and
 message sizes with echo agents), run right after, with the swarm's share of it.
@@ -16,19 +16,17 @@ a bar is missed.
 from __future__ import annotations
 
 import argparse
+import math
 import re
 import sys
 import tempfile
 from pathlib import Path
 
-import numpy as np
 from zenoh_floor import floor_steps_per_second
 
-from bus import keys
 from bus.runconfig import RunConfig
 from deploy.inproc import run_inproc
 from deploy.swarm import SwarmOptions, run_swarm
-from recorder.log import read_log
 
 BAR_STEPS_PER_SECOND = 200
 BAR_READY_SECONDS = 3.0
@@ -39,9 +37,14 @@ def agent_rss_mb(logs: Path) -> float:
     return float(match.group(1)) if match else float("nan")
 
 
-def step_latencies_ms(path: Path, run_id: str) -> np.ndarray:
-    times = [m.log_time for m in read_log(path).on(keys.world_state(run_id))]
-    return np.diff(np.array(times[1:-1], dtype=float)) / 1e6
+def step_times_ms(logs: Path) -> tuple[float, float]:
+    """p50 and p99 of the step times the world measured (its log's last lines). The
+    recorder's arrival times would not do: it stamps messages as it drains them, so a
+    chunk it spends 50 ms compressing shows as one long step and many short ones."""
+    match = re.search(
+        r"step times: p50 ([0-9.]+) ms p99 ([0-9.]+) ms", (logs / "world.log").read_text()
+    )
+    return (float(match.group(1)), float(match.group(2))) if match else (math.nan, math.nan)
 
 
 def main() -> int:
@@ -66,13 +69,13 @@ def main() -> int:
                 ok = False
                 continue
             rate = args.steps / result.run_seconds
-            lat = step_latencies_ms(out, config.run_id)
+            p50, p99 = step_times_ms(result.logs)
             inproc = run_inproc(config, Path(tmp) / f"inproc{n}.mcap")
             inproc_rate = args.steps / inproc.times.total
             floor = floor_steps_per_second(n, args.steps)
             print(
                 f"{n:>4} {rate:>8.0f} {result.ready_seconds:>8.2f} "
-                f"{np.percentile(lat, 50):>7.2f} {np.percentile(lat, 99):>7.2f} "
+                f"{p50:>7.2f} {p99:>7.2f} "
                 f"{agent_rss_mb(result.logs):>13.1f} {inproc_rate:>15.0f} "
                 f"{inproc_rate / rate:>5.1f}x {floor:>6.0f} {rate / floor:>5.0%}"
             )

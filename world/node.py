@@ -14,6 +14,7 @@ its rover stops; the rest run on.
 
 from __future__ import annotations
 
+import math
 import os
 import threading
 import time
@@ -44,6 +45,16 @@ def _step_thread_priority() -> None:
         os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(STEP_PRIORITY))
     except (OSError, AttributeError) as exc:
         log(NAME, f"step thread at normal priority: SCHED_FIFO refused ({exc})")
+
+
+def step_time_summary(seconds: list[float]) -> str:
+    """``p50 X ms p99 Y ms max Z ms`` of a run's step times (nearest rank)."""
+    ordered = sorted(seconds)
+
+    def rank(q: float) -> float:
+        return ordered[max(0, math.ceil(q * len(ordered)) - 1)] * 1e3
+
+    return f"p50 {rank(0.5):.2f} ms p99 {rank(0.99):.2f} ms max {ordered[-1] * 1e3:.2f} ms"
 
 
 @dataclass(frozen=True)
@@ -151,6 +162,7 @@ class WorldNode:
         self._last_progress = 0.0
         self.final_time: float | None = None  # realtime: the wall-clock time of the last tick
         self.steps_done = 0  # steps integrated: the final state is state(steps_done)
+        self.step_seconds: list[float] = []  # lockstep: wall time of each step, as the world saw it
         self.last_state_k = -1
 
     def event(self, kind: str, k: int, agent: int | None = None, detail: str = "") -> None:
@@ -220,6 +232,7 @@ class WorldNode:
                 return  # stopped mid-step: the missing commands are not the agents' fault
             now = time.monotonic()
             took, step_end = now - step_end, now  # since the last step's answers: all of it
+            self.step_seconds.append(took)
             if took > step_timeout:
                 self.event("stall", k, detail=f"step took {took:.1f} s")
                 log(NAME, f"step {k} took {took:.1f} s, more than the step timeout")
@@ -332,6 +345,8 @@ class WorldNode:
             f"run {self.config.run_id} ended{stopped}; lost agents {sorted(self.lost)}; "
             f"dropped messages: {self.inbox.drops}; cpu {time.process_time():.2f} s",
         )
+        if self.step_seconds:
+            log(NAME, f"step times: {step_time_summary(self.step_seconds)}")
         return 0
 
     def wait_for_recorder_to_finish(self, timeout: float) -> None:
