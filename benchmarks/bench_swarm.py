@@ -8,7 +8,7 @@ processes), the start-up time until step 0, the per-step latency p50 and p99
 RSS of one agent process, and the in-process runner's steps per second on the
 same configuration, and the transport floor (``zenoh_floor.py``: the same star and
 message sizes with echo agents), run right after, with the swarm's share of it.
-The machine's speed drifts by a third within minutes here; the share drifts less.
+The machine's speed drifts by up to a factor of two within minutes here; the share drifts less.
 Bars (issue 4): at N = 30, at least 200 steps/s and ready in under 3 s. Exits 1 if
 a bar is missed.
 """
