@@ -31,6 +31,7 @@ from bus.session import BusConfig
 from bus.shell import (
     DropCounts,
     StopFlag,
+    direct,
     fetch_run_config,
     log,
     open_when_ready,
@@ -139,7 +140,7 @@ def main(cfg: AgentNodeConfig) -> int:
         watch = session.liveliness().declare_subscriber(
             keys.world_token(cfg.run), on_world_token, history=True
         )
-        sensor = session.declare_subscriber(keys.sensor(cfg.run, cfg.agent), loop.on_sample)
+        sensor = session.declare_subscriber(keys.sensor(cfg.run, cfg.agent), direct(loop.on_sample))
         # declared last: whoever sees the token knows the subscriber is there
         token = session.liveliness().declare_token(keys.agent_token(cfg.run, cfg.agent))
         start = time.monotonic()

@@ -58,6 +58,16 @@ class StopFlag:
         return self.event.wait(timeout)
 
 
+def direct(callback: Callable[[T], None]) -> zenoh.handlers.Callback:
+    """``callback`` run on the Zenoh thread that received the sample.
+
+    zenoh-python's default hands every sample to a Python thread of its own: a
+    wake-up and a context switch per message. ``callback`` must be quick and must not
+    block on the bus (no ``get``, no blocking put into a full queue).
+    """
+    return zenoh.handlers.Callback(callback, indirect=False)
+
+
 class DropCounts:
     """Messages dropped, by reason (``MessageError.reason`` and the node's own)."""
 

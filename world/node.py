@@ -27,7 +27,7 @@ from bus.errors import BusError, MessageError
 from bus.messages import Command, Event
 from bus.runconfig import RunConfig
 from bus.session import BusConfig, open_session
-from bus.shell import DropCounts, StopFlag, encode_run_config, log, reliable_publisher
+from bus.shell import DropCounts, StopFlag, direct, encode_run_config, log, reliable_publisher
 from world.engine import LockstepEngine
 from world.realtime import RealtimeClock
 
@@ -368,7 +368,7 @@ def main(cfg: WorldNodeConfig) -> int:
         )
         subscribers = [
             *(
-                session.declare_subscriber(keys.cmd(run, i), inbox.command_callback(i))
+                session.declare_subscriber(keys.cmd(run, i), direct(inbox.command_callback(i)))
                 for i in range(cfg.run_config.n_agents)
             ),
             session.liveliness().declare_subscriber(
