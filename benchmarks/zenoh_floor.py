@@ -30,6 +30,7 @@ from bus.session import (
     open_session,
     spoke_config,
 )
+from bus.shell import direct
 
 PREFIX = "floor"
 # payload sizes of the swarm's messages at N = 30 (bytes, msgpack)
@@ -55,7 +56,7 @@ def agent(port: int, index: int) -> None:
             telemetry.put(k + telemetry_pad)
             cmd.put(k + cmd_pad)
 
-        sensor = session.declare_subscriber(f"{PREFIX}/{index}/sensor", on_sensor)
+        sensor = session.declare_subscriber(f"{PREFIX}/{index}/sensor", direct(on_sensor))
         token = session.liveliness().declare_token(f"{PREFIX}/alive/{index}")
         done.wait(120)
         sensor.undeclare()
@@ -90,7 +91,7 @@ def hub(port: int, n: int, steps: int) -> float:
                 present.add(str(sample.key_expr))
                 changed.notify_all()
 
-        commands = session.declare_subscriber(f"{PREFIX}/*/cmd", on_cmd)
+        commands = session.declare_subscriber(f"{PREFIX}/*/cmd", direct(on_cmd))
         tokens = session.liveliness().declare_subscriber(
             f"{PREFIX}/alive/*", on_token, history=True
         )
