@@ -79,6 +79,20 @@ def check_endpoint(endpoint: str, *, listening: bool = False) -> str:
     return endpoint
 
 
+_WILDCARD_HOSTS = {"0.0.0.0": "127.0.0.1", "[::]": "[::1]"}
+
+
+def local_connect_endpoint(listen: str) -> str:
+    """Where a process on the same host connects to reach ``listen``: a wildcard host
+    (``0.0.0.0``, ``[::]``), which means every interface to a listener, becomes loopback."""
+    proto, _, rest = check_endpoint(listen, listening=True).partition("/")
+    address = re.split(r"[?#]", rest, maxsplit=1)[0]
+    host, sep, port = address.rpartition(":")
+    if sep and host in _WILDCARD_HOSTS:
+        return f"{proto}/{_WILDCARD_HOSTS[host]}:{port}{rest[len(address) :]}"
+    return listen
+
+
 def _endpoints(field: str, value: object, *, listening: bool) -> tuple[str, ...]:
     if isinstance(value, str) or not isinstance(value, Sequence):
         raise BusConfigError(f"{field} must be a sequence of endpoint strings, got {value!r}")

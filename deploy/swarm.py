@@ -23,7 +23,7 @@ from typing import IO
 from tqdm import tqdm
 
 from bus.runconfig import RunConfig
-from bus.session import HUB_RUNTIME, SPOKE_RUNTIME, free_tcp_port
+from bus.session import HUB_RUNTIME, SPOKE_RUNTIME, free_tcp_port, local_connect_endpoint
 from bus.shell import write_config_file
 
 
@@ -65,7 +65,8 @@ class Swarm:
         self.logs.mkdir(parents=True, exist_ok=True)
         self.config_file = self.logs / "run.json"
         write_config_file(config, self.config_file)
-        self.endpoint = options.endpoint or f"tcp/127.0.0.1:{free_tcp_port()}"
+        self.endpoint = options.endpoint or f"tcp/127.0.0.1:{free_tcp_port()}"  # the world's
+        self.connect = local_connect_endpoint(self.endpoint)  # everyone else's
         # the user's ZENOH_RUNTIME, if set, for every process; else one per role
         self.runtime = {
             role: os.environ.get("ZENOH_RUNTIME", default)
@@ -112,7 +113,7 @@ class Swarm:
         )
         self._start(
             "recorder",
-            ["-m", "recorder", "--config", cfg, "--connect", self.endpoint, "--out", str(self.out)],
+            ["-m", "recorder", "--config", cfg, "--connect", self.connect, "--out", str(self.out)],
         )
         for i in range(self.config.n_agents):
             self._start(
@@ -127,7 +128,7 @@ class Swarm:
                     "--config",
                     cfg,
                     "--connect",
-                    self.endpoint,
+                    self.connect,
                 ],
             )
         return world

@@ -23,6 +23,7 @@ from bus.session import (
     config_entries,
     free_tcp_port,
     hub_config,
+    local_connect_endpoint,
     open_session,
     spoke_config,
     zenoh_config,
@@ -279,6 +280,22 @@ def test_good_endpoints_are_accepted():
     )
     assert cfg.listen[0] == "tcp/0.0.0.0:0"
     assert isinstance(cfg.listen, tuple)
+
+
+@pytest.mark.parametrize(
+    ("listen", "connect"),
+    [
+        ("tcp/0.0.0.0:7447", "tcp/127.0.0.1:7447"),
+        ("tcp/[::]:7447", "tcp/[::1]:7447"),
+        ("tls/0.0.0.0:7447?prio=1", "tls/127.0.0.1:7447?prio=1"),
+        ("tcp/[::]:7447#iface=a:b", "tcp/[::1]:7447#iface=a:b"),
+        ("tcp/192.168.1.5:7447", "tcp/192.168.1.5:7447"),
+        ("tcp/[::1]:7447", "tcp/[::1]:7447"),
+        ("unixsock-stream//tmp/zenoh.sock", "unixsock-stream//tmp/zenoh.sock"),
+    ],
+)
+def test_a_wildcard_listener_is_reached_on_loopback(listen, connect):
+    assert local_connect_endpoint(listen) == connect
 
 
 @pytest.mark.parametrize(
