@@ -59,6 +59,9 @@ class StopFlag:
         return self.event.wait(timeout)
 
 
+_THIS_THREAD = threading.local()  # lives in the thread state: empty in a new one
+
+
 def direct(callback: Callable[[T], None]) -> zenoh.handlers.Callback:
     """``callback`` run on the Zenoh thread that received the sample.
 
@@ -72,13 +75,11 @@ def direct(callback: Callable[[T], None]) -> zenoh.handlers.Callback:
     cost more than the hand-over saved. Measured at N = 30 lockstep: 350-361 steps/s
     against 289-297 without the kept state, in three back-to-back pairs.
     """
-    kept: set[int] = set()
 
     def run(sample: T) -> None:
-        thread = threading.get_ident()
-        if thread not in kept:
-            kept.add(thread)
+        if not getattr(_THIS_THREAD, "kept", False):  # a thread state made for this call
             ctypes.pythonapi.PyGILState_Ensure()  # the GIL is held: only counts up
+            _THIS_THREAD.kept = True
         callback(sample)
 
     return zenoh.handlers.Callback(run, indirect=False)
