@@ -3,7 +3,8 @@
 A hub (where the world would be) publishes a world/state and N sensor messages
 a step and waits for N commands; N echo agents answer each reading with a
 telemetry and a command message; a recorder subscribes to everything and counts.
-Same processes, topology, Zenoh settings (runtimes included) and message sizes as the swarm, but the
+Same processes, topology, Zenoh settings (runtimes included), callbacks (``direct`` in
+agents and hub, a channel in the recorder) and message sizes as the swarm, but the
 Python in each callback is a few byte operations. Its steps per second bound what
 the swarm can reach on this machine at this moment, so a benchmark that prints it
 beside the swarm's figure gives a ratio that the machine's load changes less.
