@@ -1,4 +1,4 @@
-"""The rotation probabilities beta_i(k) of Method 2 (SPEC section 5)."""
+"""The rotation probabilities beta_i(k) of Method 2 (docs/methods.md#method-2-no-shared-frame)."""
 
 from __future__ import annotations
 
@@ -95,7 +95,7 @@ def _finite(value: object) -> bool:
 
 
 def create_beta(name: str, params: dict[str, float] | None = None) -> BetaStrategy:
-    """The strategy ``name`` with its constants, SPEC's defaults unless ``params`` says."""
+    """The strategy ``name`` with its constants, the documented defaults unless ``params`` says."""
     if not isinstance(name, str) or name not in STRATEGIES:
         raise ConfigError(f"unknown beta strategy {name!r}; choose one of {', '.join(STRATEGIES)}")
     cls = STRATEGIES[name]

@@ -1,4 +1,4 @@
-"""Method 1 and Method 2 (SPEC sections 4 and 5) as pure controllers.
+"""Method 1 and Method 2 (docs/methods.md) as pure controllers.
 
 A controller is built once from a validated ``ControllerConfig`` and a shape,
 then called once a step: a ``Sensor`` reading in, a body-frame ``Command`` and

@@ -1,4 +1,4 @@
-"""The agent node: one rover's controller on the bus (SPEC sections 8, 9, 11).
+"""The agent node: one rover's controller on the bus (docs/protocol.md and docs/configuration.md).
 
 It subscribes to its ``sensor`` key, answers every reading fresher than the last
 (and not implausibly far ahead of it, see STEP_WINDOW) with a ``cmd`` and a

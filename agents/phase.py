@@ -1,4 +1,4 @@
-"""The phase clock of SPEC section 3."""
+"""The phase clock of docs/methods.md#the-phase-clock."""
 
 from __future__ import annotations
 

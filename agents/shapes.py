@@ -1,4 +1,4 @@
-"""Desired closed curves gamma: [0, 1) -> R^2 and their derivatives (SPEC section 2).
+"""Desired closed curves gamma: [0, 1) -> R^2 and their derivatives (docs/shapes.md).
 
 Every shape gives a scalar path (``point``, ``tangent``, ``tangent_sum``, and the last
 two at once, ``tangent_and_sum``) in plain Python, which is what a controller calls
@@ -98,7 +98,7 @@ class Shape:
     def tangent_sum(self, t: float, lead: float, step: float, count: int) -> tuple[float, float]:
         """sum over l = 1..count of gamma'(t + lead - l * step).
 
-        This is the sum in the ideal position of SPEC sections 4 and 5. The
+        This is the sum in the ideal position of docs/methods.md. The
         base version adds the terms one by one; subclasses may do better.
         """
         sx = sy = 0.0

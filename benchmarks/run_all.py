@@ -35,7 +35,7 @@ from deploy.reproduce_paper import commit, machine
 HERE = Path(__file__).resolve().parent
 ROOT = HERE.parent
 MAIN_GUARD = re.compile(r"^if __name__ == ['\"]__main__['\"]:", re.MULTILINE)
-# Sizes beyond a script's defaults: the project's benchmark sizes (SPEC: N up to 100).
+# Sizes beyond a script's defaults: the project's benchmark sizes (N up to 100).
 FULL_ARGS = {
     "bench_swarm.py": (
         "--agents", "3,10,30,60,100", "--cases", "lockstep,realtime,ctrl-c,callbacks"

@@ -1,4 +1,4 @@
-"""Key expressions of the bus (SPEC section 8), built and parsed in one place."""
+"""Key expressions of the bus (docs/protocol.md), built and parsed in one place."""
 
 from __future__ import annotations
 
@@ -76,12 +76,12 @@ def telemetry(run: str, agent: int) -> str:
 
 
 def pose(run: str, agent: int) -> str:
-    """Localisation -> world: the pose of real rover ``agent`` (SPEC section 12)."""
+    """Localisation -> world: the pose of real rover ``agent`` (docs/protocol.md)."""
     return _agent_key(run, agent, "pose")
 
 
 def cmd_vel(run: str, agent: int) -> str:
-    """World -> the driver of real rover ``agent``: its velocity command (SPEC section 12)."""
+    """World -> the driver of real rover ``agent``: its velocity command (docs/protocol.md)."""
     return _agent_key(run, agent, "cmd_vel")
 
 

@@ -1,4 +1,4 @@
-"""Link emulation (SPEC section 9): latency, jitter and dropout per agent and direction.
+"""Link emulation: latency, jitter and dropout per agent and direction (docs/configuration.md).
 
 Pure code, no Zenoh. The fate of a message is a pure function of
 (seed, agent, direction, k), so every process and every run agrees on it.

@@ -1,4 +1,4 @@
-"""Message records of the bus contract (SPEC section 8), msgpack-encoded maps.
+"""Message records of the bus contract (docs/protocol.md), msgpack-encoded maps.
 
 Each record has ``to_wire()`` (a plain dict, the msgpack map) and
 ``from_wire(dict)`` (validating), and ``encode()`` / ``decode(bytes)`` around
@@ -419,7 +419,7 @@ def _time(data: dict, name: str = "t") -> float:
 
 @dataclass(frozen=True, slots=True)
 class Pose(Record):
-    """localisation -> world: a real rover's pose (SPEC section 12), SI units (REP 103).
+    """localisation -> world: a real rover's pose (docs/protocol.md), SI units (REP 103).
 
     ``t`` seconds on the localisation's clock (only its order matters to the world),
     ``x``, ``y`` metres in the world frame, ``phi`` radians, counter-clockwise from x.
@@ -445,7 +445,7 @@ class Pose(Record):
 
 @dataclass(frozen=True, slots=True)
 class CmdVel(Record):
-    """world -> a real rover's driver: the velocity answering step k (SPEC section 12).
+    """world -> a real rover's driver: the velocity answering step k (docs/protocol.md).
 
     ``t`` seconds on the world's run clock, ``v`` m/s forward, ``omega`` rad/s
     counter-clockwise; a zero command stops the rover.

@@ -138,7 +138,7 @@ def check_controller(
 
 @dataclass(frozen=True)
 class RunConfig:
-    """Everything that defines a run. Defaults are the paper's settings (SPEC section 6).
+    """Everything that defines a run. Defaults are the paper's settings (docs/methods.md#the-start).
 
     Every value is checked here, shape, beta constants and link table included, against
     the model's ranges and against bounds that keep every later computation finite (see
@@ -291,7 +291,7 @@ class RunConfig:
 
     @property
     def period(self) -> int:
-        """P = round(1 / eta) steps make one lap of the shape (SPEC section 7)."""
+        """P = round(1 / eta) steps make one lap of the shape (docs/methods.md#the-metric-ds)."""
         return round(1.0 / self.eta)
 
     def replace(self, **changes: Any) -> RunConfig:

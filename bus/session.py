@@ -2,7 +2,7 @@
 
 The pure part (``BusConfig``, ``config_entries``) decides which Zenoh settings to
 apply; the thin shell (``zenoh_config``, ``open_session``) applies them.
-A star topology is what scales on this machine (see ZENOH-NOTES.md): the world
+A star topology is what scales (docs/architecture.md#topology): the world
 is the hub (``hub_config``), agents and the recorder are spokes (``spoke_config``).
 """
 

@@ -48,7 +48,7 @@ def _default(value: object, unit: str = "") -> str:
 
 
 def add_run_options(parser: argparse.ArgumentParser) -> None:
-    """The options that define a run (SPEC sections 2-6)."""
+    """The options that define a run (docs/shapes.md and docs/methods.md)."""
     d = RunConfig()
     run = parser.add_argument_group("run")
     run.add_argument(

@@ -2,7 +2,7 @@
 
     python deploy/reproduce_paper.py --out report/ [--quick] [--bus [KEYS]] [--workers N]
 
-Every experiment of SPEC section 6 (and the report's sweeps beyond it) runs on the
+Every experiment of docs/methods.md#the-start (and the report's sweeps beyond it) runs on the
 in-process runner with 5 seeds per setting, spread over the machine's cores; the runs
 are scored with the project's evaluator and ``<out>/README.md`` is written with its
 figures (PNG) and ``results.json`` beside it. ``--quick``: a small subset (CI).

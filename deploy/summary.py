@@ -1,6 +1,6 @@
 """The launcher's end-of-run summary: what the world, the log and the evaluator say.
 
-Pure functions of the world's ``summary`` JSON (CONTRACTS: outcome, steps, planned, lost,
+Pure functions of the world's ``summary`` JSON (docs/protocol.md: outcome, steps, planned, lost,
 rejected, links, run_seconds, moved, clock, step_ms or ticks), the log's drop events and
 the d(s) scores; the shell prints their lines and exits with ``exit_status``.
 """
@@ -15,7 +15,7 @@ from typing import Any
 
 FORMED = 0.05  # d below 5 % of the formed shape's size: the rovers trace the shape
 STILL_FALLING = 0.10  # d fell by more than 10 % in the last period: more steps would help
-PAPER_FAST_ALPHA = 0.1  # the paper's faster gain (SPEC section 6, case 4)
+PAPER_FAST_ALPHA = 0.1  # the paper's faster gain (docs/methods.md#the-start, case 4)
 
 
 @dataclass(frozen=True)
@@ -61,7 +61,7 @@ def describe_exit(code: int | None) -> str:
 
 
 def outcome(report: RunReport) -> Outcome:
-    """The exit status and headline (CONTRACTS, Launcher): 0 only for a complete run with
+    """The exit status and headline (the README's exit statuses): 0 only for a complete run with
     a complete log whose rovers moved; 130/143 after a signal; 1 for any failure."""
     world = report.world or {}
     if report.signal is not None:
@@ -274,7 +274,7 @@ def convergence_note(scores: Scores) -> str | None:
 
     Formed means d under FORMED (5 %) of the formed shape's size (the shape's bounding-box
     diagonal enlarged 1/eta times, which the fitted scale e matches within 5 % in formed
-    runs): the formed runs of SPEC section 6 end at 1-4 %, the paper's N = 30,
+    runs): the formed runs of docs/methods.md#the-start end at 1-4 %, the paper's N = 30,
     alpha = 0.01 case at 18 % after 1000 steps.
     """
     last = scores.periods[-1][1]

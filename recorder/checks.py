@@ -105,7 +105,7 @@ class Checker:
                 return Checked(kind, agent, self._step(kind, Command.decode(payload).k))
             if kind == "telemetry":
                 return Checked(kind, agent, self._step(kind, Telemetry.decode(payload).k))
-            if kind == "pose":  # a real rover's (SPEC section 12): no step of its own
+            if kind == "pose":  # a real rover's (docs/protocol.md): no step of its own
                 Pose.decode(payload)
                 return Checked(kind, agent, -1)
             if kind == "cmd_vel":

@@ -1,4 +1,4 @@
-"""Score run logs with the metric d(s) of SPEC section 7.
+"""Score run logs with the metric d(s) of docs/methods.md#the-metric-ds.
 
     python -m recorder.evaluate LOG.mcap [LOG.mcap ...] [--json F] [--csv F] [--plot F.png]
                                 [--trajectories F.png] [--resample M] [--per-agent]

@@ -1,4 +1,4 @@
-"""Viewing channels for Foxglove, built from the run's own messages (SPEC section 10).
+"""Viewing channels for Foxglove, built from the run's own messages (docs/log.md).
 
 ``ViewBuilder`` takes the messages of a run as they are written to its log (topic, log
 time, msgpack payload) and returns the viewing messages they make, each a

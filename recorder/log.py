@@ -1,4 +1,4 @@
-"""The run log: one MCAP file per run (SPEC section 10).
+"""The run log: one MCAP file per run (docs/log.md).
 
 One channel per key expression (topic = the key, message encoding msgpack,
 payload = the bus message as published), the run configuration as the MCAP

@@ -1,4 +1,4 @@
-"""The formation metric d(s) of SPEC section 7, computed from a run log alone.
+"""The formation metric d(s) of docs/methods.md#the-metric-ds, computed from a run log alone.
 
 For period s (steps (s-1)P .. sP-1, P = round(1/eta)) and agent i, the trajectory is the
 P positions x_i(k) and the desired trajectory the P points e R(theta) gamma(tau_i(k)) + t;

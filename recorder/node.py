@@ -1,4 +1,4 @@
-"""The recorder node: every message of a run into its MCAP log (SPEC section 10).
+"""The recorder node: every message of a run into its MCAP log (docs/log.md).
 
 It subscribes to ``swarm/<run>/**``, holds the recorder's liveliness token (the
 world waits for it), and watches the world's. Every message is checked

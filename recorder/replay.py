@@ -1,7 +1,7 @@
 """python -m recorder.replay LOG.mcap: a run's log back onto the bus, as ``ros2 bag play`` does.
 
 Every message of the log's record channels (the msgpack channels whose topic is a key of
-the swarm scheme, SPEC section 10) is published again on its own key expression, byte for
+the swarm scheme, docs/log.md) is published again on its own key expression, byte for
 byte, in log-time order (a stable sort: messages of one log time keep their file order).
 Viewing channels (``.../json``, Foxglove's) and the recorder's quarantine are not replayed:
 they are copies of the record, or messages the recorder refused. Publishers are reliable

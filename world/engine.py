@@ -1,4 +1,4 @@
-"""The world's step logic, without a transport (SPEC sections 8 and 9).
+"""The world's step logic, without a transport (docs/protocol.md and docs/configuration.md).
 
 ``StepEngine`` counts in steps only. It decides, step by step, which sensor
 readings reach which agent, which commands reach the world, and what every
@@ -110,7 +110,7 @@ class StepEngine:
         """Lockstep: (agent, reading) for every reading that arrives at step k, freshest only.
 
         Each agent gets at most one reading a step: of those due, the freshest,
-        and only if it is fresher than what it already has (SPEC section 9).
+        and only if it is fresher than what it already has (docs/configuration.md#link-files).
         """
         sensors = self.model.observe(k)
         out = []
@@ -272,7 +272,7 @@ class StepEngine:
         return not any(self.alive)
 
     def summary(self, outcome: str, steps: int, run_seconds: float | None) -> dict[str, Any]:
-        """The fields of the world's ``summary`` that the engine knows (CONTRACTS.md)."""
+        """The fields of the world's ``summary`` that the engine knows (docs/protocol.md)."""
         out = {
             "outcome": outcome,
             "steps": steps,

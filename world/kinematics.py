@@ -1,4 +1,4 @@
-"""Differential-drive (unicycle) rovers: the tracker and the exact step (SPEC section 12).
+"""Differential-drive (unicycle) rovers: the tracker and the exact step (docs/kinematics.md).
 
 Pure functions on floats, SI units (metres, radians, seconds; REP 103: x forward,
 y left, angles counter-clockwise). The world converts shape units with ``scale``

@@ -1,4 +1,4 @@
-"""The rovers and their relative-position sensors (SPEC sections 1, 4-6 and 12).
+"""The rovers and their relative-position sensors (docs/methods.md and docs/protocol.md).
 
 Rover i's odometry frame is rotated by psi_i against the world frame (fixed at the
 start); its sensor reports odometry-frame vectors to its predecessor
@@ -178,7 +178,7 @@ class WorldModel:
         return (c * dx + s * dy, -s * dx + c * dy)
 
     def observe(self, k: int) -> list[Sensor | None]:
-        """Every rover's reading at step k (SPEC section 8, the ``sensor`` message).
+        """Every rover's reading at step k (docs/protocol.md, the ``sensor`` message).
 
         ``rel`` is x_n(k) - x_i(k) and ``rel_prev`` is x_n(k-1) - x_i(k), in i's body frame.
         None for a reading the sensor does not make (its predecessor beyond ``max_range``).

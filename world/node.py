@@ -1,4 +1,4 @@
-"""The world node: the emulated rovers on the bus (SPEC sections 8 and 9).
+"""The world node: the emulated rovers on the bus (docs/protocol.md and docs/configuration.md).
 
 It is the hub of the star: it listens, holds the world's liveliness token,
 answers ``world/run``, waits until every agent (and the recorder) is there,
@@ -74,7 +74,7 @@ def step_time_summary(seconds: list[float]) -> str:
 
 
 def exit_status(outcome: str, signum: int | None) -> int:
-    """The world's exit status for a run's outcome (CONTRACTS.md)."""
+    """The world's exit status for a run's outcome (docs/protocol.md)."""
     if outcome == "complete":
         return EXIT_COMPLETE
     if outcome == "stopped":
@@ -278,7 +278,7 @@ class WorldNode:
         self.paused_seconds = 0.0
         self._drops_reported = (0, -DROPS_INTERVAL)  # (total, monotonic time) of the last event
         self.t0 = time.monotonic()  # realtime: monotonic time of tick 0
-        # real rovers (SPEC section 12): their poses in, their cmd_vel out
+        # real rovers (docs/protocol.md#writing-a-rover-driver): their poses in, their cmd_vel out
         self.robots = tuple(self.config.robots)
         self.poses = RobotPoses(self.robots, self.config.scale, self.engine.rejected)
         self.cmd_vel_pubs = {

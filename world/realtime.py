@@ -1,4 +1,4 @@
-"""The realtime step clock's link emulation (SPEC section 9, wall-clock time).
+"""The realtime step clock's link emulation (docs/configuration.md#link-files, wall-clock time).
 
 Times here are seconds of the run clock: 0 at tick 0, pauses taken out, so that
 tick j is due at ``j * period``. Readings leave at their tick and reach their

@@ -1,4 +1,4 @@
-"""Real rovers in the world (SPEC section 12): their poses in, their velocity commands out.
+"""Real rovers in the world (docs/protocol.md): their poses in, their velocity commands out.
 
 The world integrates no real rover. A localisation source (motion capture, or odometry
 in a shared frame, e.g. through deploy/robot/ros2_bridge.py) publishes each real

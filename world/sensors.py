@@ -1,4 +1,4 @@
-"""Sensor noise and range (SPEC section 8's ``sensor``, made imperfect).
+"""Sensor noise and range (docs/protocol.md's ``sensor``, made imperfect).
 
 A reading's ``rel`` and ``rel_prev`` are body-frame vectors to the predecessor. With
 noise, each is turned into range and bearing, each gets its own Gaussian error, and

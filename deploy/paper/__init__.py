@@ -1,4 +1,4 @@
-"""Reproducing the paper's experiments (SPEC section 6): ``deploy/reproduce_paper.py``.
+"""Reproducing the paper's experiments (docs/methods.md#the-start): ``deploy/reproduce_paper.py``.
 
 ``experiments`` names the settings, ``runner`` runs and scores them over the machine's
 cores, ``figures`` draws them and ``report`` writes ``report/README.md``.

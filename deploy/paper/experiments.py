@@ -1,4 +1,4 @@
-"""The settings of the paper's experiments (SPEC section 6) and of the report's sweeps.
+"""The settings of the paper's experiments (docs/methods.md#the-start) and of the report's sweeps.
 
 A ``Setting`` is one run configuration without its seed; a ``Plan`` groups the settings
 the way the report shows them (a figure or a table each). A setting that appears in
@@ -17,7 +17,7 @@ FOURIER = ("fourier1", "fourier2", "fourier3", "fourier4", "fourier5")
 POLYGONS = ("square", "heart", "star")
 SHAPES = (*FOURIER, *POLYGONS)
 BETAS = tuple(STRATEGIES)  # constant, time-decrease, time-increase, achievement-*
-METHOD2_BETA = "achievement-decrease"  # SPEC section 6, item 3: Method 2's beta beyond N = 3
+METHOD2_BETA = "achievement-decrease"  # Method 2's beta beyond N = 3 (docs/methods.md)
 SEEDS = (0, 1, 2, 3, 4)
 STEPS = 1000  # the paper's K: ten periods at eta = 0.01
 SWEEP_N = (3, 5, 10, 20, 30, 50, 100)

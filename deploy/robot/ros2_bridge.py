@@ -1,4 +1,4 @@
-"""A bridge between ROS 2 robots and the swarm's bus (SPEC section 12).
+"""A bridge between ROS 2 robots and the swarm's bus (docs/protocol.md#writing-a-rover-driver).
 
 A ROS 2 robot reaches Zenoh through ``zenoh-bridge-ros2dds``: its topic ``/<ns>/odom``
 appears as the Zenoh key ``<ns>/odom``, its payload the message's CDR bytes (see

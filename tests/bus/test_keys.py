@@ -1,4 +1,4 @@
-"""Key expressions of SPEC section 8."""
+"""Key expressions of docs/protocol.md."""
 
 import pytest
 

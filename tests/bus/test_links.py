@@ -1,4 +1,4 @@
-"""Link emulation (SPEC section 9)."""
+"""Link emulation (docs/configuration.md#link-files)."""
 
 import json
 import math

@@ -1,4 +1,4 @@
-"""The real-rover messages (SPEC section 12): ``pose`` and ``cmd_vel`` records and keys."""
+"""The real-rover messages (docs/protocol.md): ``pose`` and ``cmd_vel`` records and keys."""
 
 from __future__ import annotations
 

@@ -1,4 +1,4 @@
-"""The paper report's plan (SPEC section 6 covered), one scored run, and its options."""
+"""The paper report's plan (docs/methods.md#the-start covered), one scored run, and its options."""
 
 import importlib.util
 import math

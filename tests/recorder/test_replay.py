@@ -36,7 +36,7 @@ def log3(tmp_path_factory) -> Path:
 
 
 def record_keys(config: RunConfig) -> set[str]:
-    """The keys of SPEC section 8 that a run's log records (viewing channels are extra)."""
+    """The keys of docs/protocol.md that a run's log records (viewing channels are extra)."""
     run = config.run_id
     agents = range(config.n_agents)
     return {keys.world_run(run), keys.world_state(run), keys.event(run)} | {

@@ -1,4 +1,4 @@
-"""Real rovers in a swarm (SPEC section 12), as real processes on loopback: a stand-in
+"""Real rovers in a swarm (docs/protocol.md), as real processes on loopback: a stand-in
 robot (deploy/robot/standin.py) in place of one rover, the rest emulated, the agent nodes
 unchanged; once speaking the run's pose/cmd_vel keys, once speaking only CDR through the
 ROS 2 bridge. Each run forms fourier1 about as well as the all-emulated unicycle run."""
