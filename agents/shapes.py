@@ -325,8 +325,11 @@ class PolylineShape(Shape):
                 f"polyline {self.name!r} is degenerate: {len(verts)} distinct points, need 3"
             )
         x0, y0 = verts[0]
+        # collinear up to rounding, relative to the polyline's size (a cross product
+        # scales with the square of the coordinates)
+        span = max(abs(x - x0) + abs(y - y0) for x, y in verts)
         if all(
-            abs((x1 - x0) * (y2 - y0) - (x2 - x0) * (y1 - y0)) <= 1e-12
+            abs((x1 - x0) * (y2 - y0) - (x2 - x0) * (y1 - y0)) <= 1e-12 * span * span
             for (x1, y1), (x2, y2) in zip(verts[1:], verts[2:])
         ):
             raise ShapeError(f"polyline {self.name!r} is degenerate: all points are collinear")

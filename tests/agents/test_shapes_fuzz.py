@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import json
 import math
+import re
 import tempfile
 from pathlib import Path
 
@@ -130,7 +131,8 @@ def test_shape_files_of_random_bytes_are_refused_or_load(data, suffix):
 def test_shape_specs_build_or_are_refused(spec):
     try:
         shape = shape_from_spec(spec)
-    except ShapeError:
+    except ShapeError as exc:
+        assert "\n" not in str(exc) and len(str(exc)) < 600
         return
     check_shape(shape)
 
@@ -164,3 +166,117 @@ def test_the_scale_check_refuses_huge_but_finite_shapes():
     with pytest.raises(ShapeError):
         check_scale(near, 0.001)
     check_scale(near, 0.5)
+
+
+# Valid shapes with one documented defect each (docs/shapes.md, "What makes a shape
+# invalid"): the valid ones must load, and each defect must be refused for that defect.
+
+
+@st.composite
+def valid_polylines(draw: st.DrawFn) -> list[list[float]]:
+    """A closed polygon around the origin: n >= 3 vertices at equally spaced angles and
+    radii in [1, 2], so that the origin is inside and no three make a line of all."""
+    n = draw(st.integers(3, 8))
+    radii = draw(st.lists(st.floats(1, 2), min_size=n, max_size=n))
+    scale = draw(st.sampled_from([1e-3, 1.0, 250.0]))
+    points = [
+        [scale * r * math.cos(2 * math.pi * j / n), scale * r * math.sin(2 * math.pi * j / n)]
+        for j, r in enumerate(radii)
+    ]
+    return [*points, points[0]]
+
+
+@st.composite
+def valid_fourier(draw: st.DrawFn) -> dict[str, list[float]]:
+    harmonics = draw(st.integers(1, 3))
+    size = 1 + 2 * harmonics
+    cx = draw(st.lists(st.floats(-2, 2), min_size=size, max_size=size))
+    cy = draw(st.lists(st.floats(-2, 2), min_size=size, max_size=size))
+    cx[2] = 1.0 + abs(cx[2])  # one harmonic term is not zero: not a single point
+    return {"cx": cx, "cy": cy}
+
+
+POLYLINE_DEFECTS = {
+    "open": "not closed",
+    "not-finite": "not finite",
+    "not-two-numbers": "not two numbers",
+    "collinear": "degenerate",
+}
+FOURIER_DEFECTS = {
+    "even": r"need 1 \+ 2H",
+    "lengths": "coefficients but",
+    "single-point": "a single point",
+    "not-finite": "non-finite coefficient",
+}
+
+
+def csv_text(points: list[list[object]]) -> str:
+    return "\n".join(",".join(str(v) for v in point) for point in points) + "\n"
+
+
+@FAST
+@given(valid_polylines(), st.sampled_from([".csv", ".json"]))
+def test_valid_polylines_load(points, suffix):
+    text = csv_text(points) if suffix == ".csv" else json.dumps(points)
+    shape = load(text, suffix)
+    assert shape is not None, points
+    check_shape(shape)
+
+
+@FAST
+@given(valid_fourier())
+def test_valid_fourier_coefficients_load(document):
+    shape = load(json.dumps(document), ".json")
+    assert shape is not None, document
+    check_shape(shape)
+
+
+def refusal(text: str, suffix: str) -> str:
+    with tempfile.TemporaryDirectory() as folder:
+        path = Path(folder) / f"shape{suffix}"
+        path.write_text(text, encoding="utf-8")
+        with pytest.raises(ShapeError) as caught:
+            load_shape(str(path))
+        message = str(caught.value)
+        assert str(path) in message and "\n" not in message
+        return message
+
+
+@FAST
+@given(
+    valid_polylines(),
+    st.sampled_from(sorted(POLYLINE_DEFECTS)),
+    st.integers(0, 7),
+    st.sampled_from([".csv", ".json"]),
+)
+def test_a_polyline_with_one_defect_is_refused_for_that_defect(points, defect, where, suffix):
+    where %= len(points) - 1
+    if defect == "open":
+        points = points[:-1]
+    elif defect == "not-finite":
+        points[where] = [math.inf, points[where][1]]
+    elif defect == "not-two-numbers":
+        points[where] = points[where][:1]
+    else:  # every point on one line through the first two
+        (x0, y0), (x1, y1) = points[0], points[1]
+        points = [[x0 + (x1 - x0) * j, y0 + (y1 - y0) * j] for j in range(len(points) - 1)]
+        points.append(points[0])
+    text = csv_text(points) if suffix == ".csv" else json.dumps(points)
+    assert re.search(POLYLINE_DEFECTS[defect], refusal(text, suffix)), defect
+
+
+@FAST
+@given(valid_fourier(), st.sampled_from(sorted(FOURIER_DEFECTS)), st.integers(0, 6))
+def test_fourier_coefficients_with_one_defect_are_refused_for_that_defect(doc, defect, where):
+    cx, cy = doc["cx"], doc["cy"]
+    if defect == "even":
+        cx, cy = [*cx, 0.5], [*cy, 0.5]
+    elif defect == "lengths":
+        cy = [*cy, 0.5, 0.5]
+    elif defect == "single-point":
+        cx, cy = [cx[0]] + [0.0] * (len(cx) - 1), [cy[0]] + [0.0] * (len(cy) - 1)
+    else:
+        cx = [*cx]
+        cx[where % len(cx)] = math.inf
+    message = refusal(json.dumps({"cx": cx, "cy": cy}), ".json")
+    assert re.search(FOURIER_DEFECTS[defect], message), (defect, message)

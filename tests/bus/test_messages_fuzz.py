@@ -10,15 +10,23 @@ Anything else (TypeError, RecursionError, ...) would reach a node's callback unc
 from __future__ import annotations
 
 import json
-import math
-import struct
-from dataclasses import astuple, dataclass
 
-import msgpack
 import pytest
 from fuzzing import FAST
 from hypothesis import given
 from hypothesis import strategies as st
+from wire_fuzz import (
+    REASONS,
+    Map,
+    check_accepted,
+    deep,
+    mutate,
+    one_defect,
+    outcome,
+    pack_tree,
+    reference,
+    values,
+)
 
 from bus.errors import MessageError
 from bus.messages import (
@@ -29,81 +37,13 @@ from bus.messages import (
     Sensor,
     Telemetry,
     WorldState,
-    unpack,
 )
 from bus.runconfig import BETA_STRATEGIES, RunConfig, RunConfigError
 
 pytestmark = pytest.mark.filterwarnings("ignore::hypothesis.errors.HypothesisWarning")
-REASONS = {
-    "decode",
-    "too-large",
-    "not-a-map",
-    "missing-field",
-    "wrong-type",
-    "non-finite",
-    "out-of-range",
-}
 RECORDS = (Sensor, Command, Telemetry, WorldState, Event)
 
 
-@dataclass(frozen=True)
-class Map:
-    """A msgpack map as its (key, value) pairs: keys may be lists or maps, as on the wire."""
-
-    pairs: tuple
-
-
-@dataclass(frozen=True)
-class Raw:
-    """Bytes spliced into the payload as they are (a float32, a deep nest, junk)."""
-
-    data: bytes
-
-
-def pack_tree(value: object) -> bytes:
-    """msgpack bytes of a tree of Python values, ``Map`` and ``Raw``."""
-    packer = msgpack.Packer(use_bin_type=True)
-    if isinstance(value, dict):
-        value = Map(tuple(value.items()))
-    if isinstance(value, tuple):
-        value = list(value)
-    if isinstance(value, Map):
-        return packer.pack_map_header(len(value.pairs)) + b"".join(
-            pack_tree(k) + pack_tree(v) for k, v in value.pairs
-        )
-    if isinstance(value, list):
-        return packer.pack_array_header(len(value)) + b"".join(pack_tree(v) for v in value)
-    if isinstance(value, Raw):
-        return value.data
-    return packer.pack(value)
-
-
-def _deep(depth: int, leaf: bytes = b"\x01") -> Raw:
-    """A list nested ``depth`` deep (msgpack's C unpacker refuses beyond 1024)."""
-    return Raw(b"\x91" * depth + leaf)
-
-
-scalars = st.one_of(
-    st.none(),
-    st.booleans(),
-    st.integers(min_value=-(2**63), max_value=2**64 - 1),
-    st.floats(allow_nan=True, allow_infinity=True),
-    st.floats(width=32).map(lambda x: Raw(b"\xca" + struct.pack(">f", x))),
-    st.text(max_size=20),
-    st.binary(max_size=20),
-    st.builds(msgpack.ExtType, st.integers(0, 127), st.binary(max_size=12)),
-    st.binary(max_size=13).map(lambda b: Raw(b"\xc7" + bytes([len(b)]) + b"\xff" + b)),  # timestamp
-    st.integers(1000, 1100).map(_deep),
-    st.sampled_from([Raw(b"\xc1"), Raw(b"\xdd\xff\xff\xff\xff"), Raw(b"\xa2\xff\xfe")]),
-)
-values = st.recursive(
-    scalars,
-    lambda inner: st.one_of(
-        st.lists(inner, max_size=4),
-        st.lists(st.tuples(inner, inner), max_size=4).map(lambda p: Map(tuple(p))),
-    ),
-    max_leaves=12,
-)
 finite = st.floats(allow_nan=False, allow_infinity=False)
 pair = st.tuples(finite, finite)
 step = st.integers(min_value=0, max_value=2**64 - 1)
@@ -133,22 +73,6 @@ valid_records = {
 }
 
 
-def mutate(draw: st.DrawFn, wire: dict, replacements=lambda name: values) -> bytes:
-    """``wire`` with fields replaced (by ``replacements(name)``), removed, or with list
-    items replaced, and odd keys added, in any order: a msgpack map."""
-    pairs = []
-    for name, value in wire.items():
-        choice = draw(st.sampled_from(("keep", "keep", "replace", "drop", "nest")))
-        if choice == "keep":
-            pairs.append((name, value))
-        elif choice == "replace":
-            pairs.append((name, draw(replacements(name))))
-        elif choice == "nest" and isinstance(value, list):
-            pairs.append((name, [draw(values) if draw(st.booleans()) else v for v in value]))
-    pairs += draw(st.lists(st.tuples(values, values), max_size=3))
-    return pack_tree(Map(tuple(draw(st.permutations(pairs)))))
-
-
 @st.composite
 def mutated(draw: st.DrawFn, cls: type) -> bytes:
     """A valid record's map, mutated."""
@@ -163,30 +87,6 @@ def payloads(cls: type) -> st.SearchStrategy[bytes]:
         st.binary(max_size=40).map(lambda b: b"\x81" + b),  # a map of whatever follows
         st.binary(max_size=40).map(lambda b: b"\x86" + b),  # six pairs of whatever
     )
-
-
-def outcome(decode, payload: bytes) -> object:
-    """The record, or the MessageError's reason; any other exception propagates."""
-    try:
-        return decode(payload)
-    except MessageError as exc:
-        assert exc.reason in REASONS, exc.reason
-        assert len(str(exc)) < 400, "an error message holds the whole payload"
-        return exc.reason
-
-
-def reference(cls: type, payload: bytes) -> object:
-    return outcome(lambda p: cls.from_wire(unpack(p)), payload)
-
-
-def check_accepted(record: object) -> None:
-    """What a decoder lets through is a record of finite numbers that round-trips."""
-    for value in astuple(record):
-        for item in value if isinstance(value, tuple) else (value,):
-            for number in item if isinstance(item, tuple) else (item,):
-                if isinstance(number, float):
-                    assert math.isfinite(number), record
-    assert type(record).decode(record.encode()) == record
 
 
 def _fuzz(cls: type):
@@ -210,6 +110,30 @@ test_worldstate_decoder_accepts_or_counts = _fuzz(WorldState)
 test_event_decoder_accepts_or_counts = _fuzz(Event)
 
 
+# the fields a record may leave out (docs/protocol.md): dropping any other one is refused
+OPTIONAL = {
+    Sensor: frozenset({"rel_prev", "heading"}),
+    Command: frozenset(),
+    Telemetry: frozenset({"c", "c_est", "achievement", "beta"}),
+    WorldState: frozenset({"last_cmd"}),
+    Event: frozenset({"agent", "detail"}),
+}
+
+
+@FAST
+@given(
+    st.sampled_from(RECORDS).flatmap(
+        lambda cls: st.tuples(
+            st.just(cls), valid_records[cls].flatmap(lambda r: one_defect(r, OPTIONAL[cls]))
+        )
+    )
+)
+def test_a_record_with_one_defect_is_refused_for_that_defect(case):
+    cls, (payload, reason) = case
+    assert outcome(cls.decode, payload) == reason
+    assert reference(cls, payload) == reason
+
+
 @FAST
 @given(st.sampled_from(RECORDS).flatmap(lambda cls: valid_records[cls]))
 def test_every_valid_record_round_trips(record):
@@ -222,8 +146,8 @@ def test_the_cases_that_got_through_before_are_counted():
     for payload in (
         b"\x81\x91\x01\x01",
         b"\x81\x80\x01",
-        pack_tree(Map((("k", 1), ("v", _deep(1000))))),
-        pack_tree(Map((("kind", "run-end"), ("k", 1), ("agent", _deep(1020))))),
+        pack_tree(Map((("k", 1), ("v", deep(1000))))),
+        pack_tree(Map((("kind", "run-end"), ("k", 1), ("agent", deep(1020))))),
     ):
         for cls in RECORDS:
             assert isinstance(outcome(cls.decode, payload), str), (cls, payload)

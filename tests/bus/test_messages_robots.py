@@ -9,7 +9,7 @@ import pytest
 from fuzzing import FAST
 from hypothesis import given
 from hypothesis import strategies as st
-from test_messages_fuzz import check_accepted, mutate, outcome, pack_tree, values
+from wire_fuzz import check_accepted, mutate, one_defect, outcome, pack_tree, reference, values
 
 from bus import keys
 from bus.errors import MessageError
@@ -85,8 +85,20 @@ def test_decoders_accept_or_count(cls):
     @given(payloads(cls))
     def check(payload: bytes) -> None:
         result = outcome(cls.decode, payload)
+        assert result == reference(cls, payload), "the fast path and the reference disagree"
         if not isinstance(result, str):
             assert type(result) is cls
             check_accepted(result)
+
+    check()
+
+
+@pytest.mark.parametrize("cls", [Pose, CmdVel])
+def test_a_record_with_one_defect_is_refused_for_that_defect(cls):
+    @FAST
+    @given(valid[cls].flatmap(lambda record: one_defect(record, frozenset())))
+    def check(case: tuple[bytes, str]) -> None:
+        payload, reason = case
+        assert outcome(cls.decode, payload) == reason
 
     check()
