@@ -9,7 +9,7 @@ import subprocess
 import sys
 
 import pytest
-from test_view import check_increasing, free_port, scenes
+from foxglove_client import check_increasing, free_port, scenes
 
 from bus.runconfig import RunConfig
 from deploy.inproc import run_inproc
