@@ -288,9 +288,26 @@ def test_the_checks_catch_a_name_taken_out():
     ]
 
 
-@pytest.mark.parametrize("name", sorted(p.name for p in DOCS.glob("*.md")))
+ROOT = DOCS.parent
+PAGES = sorted(
+    str(p.relative_to(ROOT))
+    for p in [
+        ROOT / "README.md",
+        *DOCS.glob("*.md"),
+        *ROOT.glob("*/README.md"),
+        *ROOT.glob("deploy/*/README.md"),
+    ]
+)
+
+
+@pytest.mark.parametrize("name", PAGES)
 def test_relative_links_point_at_existing_files(name):
-    assert broken_links(DOCS / name) == []
+    assert broken_links(ROOT / name) == []
+
+
+def test_the_readme_is_a_short_front_door():
+    lines = (ROOT / "README.md").read_text(encoding="utf-8").splitlines()
+    assert len(lines) <= 150, f"README.md has {len(lines)} lines: move reference text to docs/"
 
 
 def test_the_link_check_catches_a_broken_link(tmp_path):
