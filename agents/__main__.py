@@ -8,8 +8,9 @@ if __name__ == "__main__":
 import argparse  # noqa: E402
 import sys  # noqa: E402
 
+from agents.cli import config_option  # noqa: E402
 from agents.node import AgentNodeConfig, main  # noqa: E402
-from bus.cli import add_bus_options, bus_config, config_option  # noqa: E402
+from bus.cli import add_bus_options, bus_config  # noqa: E402
 from bus.shell import run_node  # noqa: E402
 
 

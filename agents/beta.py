@@ -75,7 +75,7 @@ class AchievementIncreaseBeta:
 
 BetaStrategy = Callable[[int, "float | None"], float]
 
-# The strategies by name: the one list (bus.runconfig.BETA_STRATEGIES is derived from it).
+# The strategies by name: the one list (agents.runconfig.BETA_STRATEGIES is derived from it).
 STRATEGIES: dict[str, type] = {
     "constant": ConstantBeta,
     "time-decrease": TimeDecreaseBeta,

@@ -18,15 +18,15 @@ from dataclasses import dataclass, field
 from agents.beta import BetaStrategy, create_beta
 from agents.errors import ConfigError, ObservationError
 from agents.phase import phase
-from agents.shapes import Shape
-from bus.messages import Command, Sensor, Telemetry
-from bus.runconfig import (
+from agents.runconfig import (
     RunConfig,
     RunConfigError,
     check_controller,
     controller_fields,
     pursuit_terms,
 )
+from agents.shapes import Shape
+from bus.messages import Command, Sensor, Telemetry
 
 # Below this length (in the units of the shape's derivative) a displacement or a
 # tangent has no usable direction, and Method 2 makes no estimate that step.
@@ -69,7 +69,7 @@ class ControllerConfig:
 
     @property
     def pursuit_terms(self) -> int:
-        """L = floor(1 / (N eta)) (``bus.runconfig.pursuit_terms``)."""
+        """L = floor(1 / (N eta)) (``agents.runconfig.pursuit_terms``)."""
         return pursuit_terms(self.n_agents, self.eta)
 
 

@@ -24,12 +24,13 @@ import zenoh
 
 from agents.controllers import Controller, ControllerConfig, agent_rng, create_controller
 from agents.errors import AgentsError
+from agents.runconfig import RunConfig
 from agents.shapes import shape_from_spec
+from agents.window import STEP_WINDOW, StepWindow
 from bus import keys
 from bus.callbacks import direct
 from bus.errors import MessageError
 from bus.messages import Event, Sensor
-from bus.runconfig import RunConfig
 from bus.session import BusConfig
 from bus.shell import DropCounts, fetch_run_config, log, open_when_ready, reliable_publisher
 from bus.stopflag import StopFlag
@@ -44,21 +45,12 @@ class AgentNodeConfig:
     wait: float = 30.0  # seconds to wait for the hub and the world
 
 
-# Readings are accepted for steps in (last_k, last_k + STEP_WINDOW], last_k being the
-# step last answered: a reading claiming a step far ahead (a forger's, or a corrupted
-# one) would otherwise make every real reading after it look stale for the rest of the
-# run. 100 steps is one lap of the shape at the paper's eta, 5 s at 20 Hz: more than
-# any link delay or run of dropped readings of a working run. A real jump beyond it (an
-# agent frozen for longer, a world restarted ahead) costs one reading: a second reading
-# ahead of the first refused one, within the window of it, is followed. Until a reading
-# has confirmed the first one answered (the next one in its window), a jump back is
-# followed the same way, so that a forged first reading cannot make the agent deaf.
-STEP_WINDOW = 100
 REPORT_EVERY = 1.0  # seconds: agent-drops events at most this often while drops come
 
 
 class AgentLoop:
-    """What the node does with each reading: in the window only, controller, publish.
+    """What the node does with each reading: in the window only (``agents.window``),
+    controller, publish.
 
     A new loop (last_k = -1, as in a restarted agent) accepts its first reading at any
     step; the controllers compute tau from the reading's k and phase0, so a restarted
@@ -77,15 +69,17 @@ class AgentLoop:
         self.cmd = cmd
         self.telemetry = telemetry
         self.report = report  # publishes an agent-drops event with this detail
-        self.window = window
         self.drops = DropCounts()
         self._reported_at = -math.inf
         self._reported: dict[str, int] = {}
-        self._candidate: int | None = None  # the step of the last reading out of window
-        self._confirmed = False  # the last answered reading followed one in its window
-        self.last_k = -1
+        self.steps = StepWindow(window)
         self.answered = 0
         self._lock = threading.Lock()
+
+    @property
+    def last_k(self) -> int:
+        """The step last answered (-1: none yet)."""
+        return self.steps.last_k
 
     def on_sample(self, sample: zenoh.Sample) -> None:
         self.on_payload(sample.payload.to_bytes())
@@ -97,32 +91,19 @@ class AgentLoop:
             self.drop(exc.reason)
             return
         with self._lock:
-            k, last, window = reading.k, self.last_k, self.window
-            if k == last:  # answered already
-                self.drops.add("stale")
+            refused = self.steps.admit(reading.k)
+            if refused == "stale":  # answered already, reordered or repeated
+                self.drops.add(refused)
                 return
-            in_window = last < k <= last + window
-            if last >= 0 and not in_window:
-                behind = k <= last
-                if behind and self._confirmed:  # reordered or repeated: the usual stale
-                    self.drops.add("stale")
-                    return
-                candidate, self._candidate = self._candidate, k
-                if candidate is None or not candidate < k <= candidate + window:
-                    if behind:
-                        self.drops.add("stale")
-                    else:
-                        self.drop("future-step")
-                    return
-                in_window = True  # two readings agree on a new step count: follow them
-            self._candidate = None
+            if refused is not None:
+                self.drop(refused)
+                return
             try:
                 command, telemetry = self.controller(reading)
             except AgentsError:
                 self.drop("unusable")
                 return
-            self.last_k = k
-            self._confirmed = last >= 0 and in_window
+            self.steps.answered(reading.k)
             try:
                 # telemetry first: once the world has the command, the step is complete
                 self.telemetry.put(telemetry.encode())
@@ -165,7 +146,7 @@ def main(cfg: AgentNodeConfig) -> int:
 
     with open_when_ready(cfg.bus, cfg.wait, stop, on_wait=waiting) as session:
         run_config = cfg.run_config or fetch_run_config(
-            session, cfg.run, cfg.wait, stop, on_wait=waiting
+            session, cfg.run, cfg.wait, stop, on_wait=waiting, decode=RunConfig.decode
         )
         if cfg.agent >= run_config.n_agents:
             log(name, f"no agent {cfg.agent} in a run of {run_config.n_agents}")

@@ -57,8 +57,8 @@ import numpy as np
 from antidiagonal import frechet_antidiagonal
 from results import record
 
+from agents.runconfig import RunConfig
 from agents.shapes import shape_from_spec
-from bus.runconfig import RunConfig
 from deploy.inproc import run_inproc
 from recorder import frechet_kernels as kernels
 from recorder.frechet import frechet, frechet_pruned, frechet_reference

@@ -27,7 +27,7 @@ from pathlib import Path
 from results import record
 
 import deploy.inproc
-from bus.runconfig import RunConfig
+from agents.runconfig import RunConfig
 from deploy.inproc import run_inproc
 from recorder.foxglove import ReferenceViewBuilder, ViewBuilder
 from recorder.log import LogReader

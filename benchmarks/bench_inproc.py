@@ -23,7 +23,7 @@ from pathlib import Path
 
 from results import record
 
-from bus.runconfig import RunConfig
+from agents.runconfig import RunConfig
 from deploy.inproc import run_inproc
 
 ROOT = Path(__file__).resolve().parents[1]

@@ -31,7 +31,7 @@ from mcap.records import Channel, Chunk, Message
 from mcap.stream_reader import StreamReader
 from results import record
 
-from bus.runconfig import RunConfig
+from agents.runconfig import RunConfig
 from deploy.inproc import run_inproc
 from recorder.log import LogMessage, LogReader
 from recorder.mcap_reader import MESSAGE, read_records, reference_records

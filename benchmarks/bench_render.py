@@ -28,7 +28,7 @@ from pathlib import Path
 
 import numpy as np
 
-from bus.runconfig import RunConfig
+from agents.runconfig import RunConfig
 from deploy.inproc import run_inproc
 from recorder.render import Frames, frame_steps, read_scene
 

@@ -22,8 +22,8 @@ import threading
 import time
 from pathlib import Path
 
+from agents.runconfig import RunConfig
 from bus.callbacks import direct
-from bus.runconfig import RunConfig
 from bus.session import BusConfig, free_tcp_port
 from bus.shell import open_when_ready
 from deploy.inproc import run_inproc

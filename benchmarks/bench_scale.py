@@ -37,8 +37,8 @@ from results import record
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
+from agents.runconfig import RunConfig  # noqa: E402
 from bus import keys  # noqa: E402
-from bus.runconfig import RunConfig  # noqa: E402
 from deploy.multihost.lan import Lan, LanError, Placement, run_across, unavailable  # noqa: E402
 from deploy.swarm import SwarmOptions, run_swarm  # noqa: E402
 from recorder.log import read_log  # noqa: E402

@@ -45,8 +45,8 @@ from pathlib import Path
 from results import record
 from zenoh_floor import floor_steps_per_second
 
+from agents.runconfig import RunConfig
 from bus.callbacks import ENV_SWITCH
-from bus.runconfig import RunConfig
 from deploy.inproc import run_inproc
 from deploy.swarm import SwarmOptions, run_swarm
 

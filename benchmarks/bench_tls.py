@@ -20,9 +20,9 @@ from pathlib import Path
 
 from results import record
 
+from agents.runconfig import RunConfig
 from bus import keys
 from bus.messages import WorldState
-from bus.runconfig import RunConfig
 from deploy.secure import init
 from deploy.swarm import SwarmOptions, run_swarm
 from recorder.log import read_log

@@ -36,7 +36,7 @@ from pathlib import Path
 import websockets
 from results import record
 
-from bus.runconfig import RunConfig
+from agents.runconfig import RunConfig
 from deploy.inproc import run_inproc
 from deploy.swarm import SwarmOptions, run_swarm
 from recorder.core import Recorder

@@ -1,5 +1,5 @@
-"""Command-line helpers shared by every node: bus options, the --config FILE option, and
-a parser whose errors are one line."""
+"""Command-line helpers shared by every node: bus options and a parser whose errors are
+one line (agents.cli has the --config FILE option)."""
 
 from __future__ import annotations
 
@@ -7,7 +7,6 @@ import argparse
 from typing import NoReturn
 
 from bus.errors import BusError
-from bus.runconfig import RunConfig
 from bus.session import BusConfig
 
 
@@ -58,13 +57,5 @@ def bus_config(parser: argparse.ArgumentParser, args: argparse.Namespace) -> Bus
             connect=tuple(args.connect or ()),
             config_file=args.zenoh_config,
         )
-    except BusError as exc:
-        parser.error(str(exc))
-
-
-def config_option(parser: argparse.ArgumentParser, path: str) -> RunConfig:
-    """The run configuration of a --config FILE option, or exit 2 naming the problem."""
-    try:
-        return RunConfig.from_file(path)
     except BusError as exc:
         parser.error(str(exc))

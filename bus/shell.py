@@ -18,7 +18,6 @@ import zenoh
 
 from bus import keys
 from bus.errors import BusError
-from bus.runconfig import RunConfig
 from bus.session import BusConfig, SessionError, describe, open_session
 from bus.stopflag import StopFlag, Stopped
 
@@ -99,16 +98,28 @@ def open_when_ready(
             flag.wait(STOP_POLL)
 
 
+def open_bus(bus: BusConfig, stop: StopFlag) -> zenoh.Session:
+    """A tool's session: a client waits for its hub (30 s); a listening peer opens at
+    once or fails at once (a port in use: the world's, or another tool's)."""
+    if bus.mode == "client":
+        return open_when_ready(bus, 30.0, stop)
+    return open_session(bus)
+
+
 def fetch_run_config(
     session: zenoh.Session,
     run: str,
     timeout: float,
     stop: StopFlag | None = None,
     on_wait: Callable[[str], None] | None = None,
-) -> RunConfig:
+    *,
+    decode: Callable[[bytes], T],
+) -> T:
     """Ask the world (its ``world/run`` queryable) for the run configuration.
 
-    A reply that is no valid configuration is skipped (a forger's, or a world of
+    ``decode`` makes it of a reply's payload (the agents' ``RunConfig.decode``: bus/
+    does not know what a valid configuration is), raising BusError or ValueError for
+    one that is not. A reply that is no valid configuration is skipped (a forger's, or a world of
     another version); Stopped when ``stop`` is set, BusError after ``timeout``.
     ``on_wait(text)`` is called once, when the first query has no answer.
     """
@@ -123,8 +134,8 @@ def fetch_run_config(
         for reply in session.get(key, timeout=0.25):
             if reply.ok is not None:
                 try:
-                    return RunConfig.decode(reply.ok.payload.to_bytes())
-                except BusError as exc:  # MessageError or RunConfigError
+                    return decode(reply.ok.payload.to_bytes())
+                except (BusError, ValueError) as exc:  # MessageError or RunConfigError
                     refused.append(str(exc))
         if not told:
             told = True

@@ -23,10 +23,10 @@ from typing import Any
 from tqdm import tqdm
 
 from agents.controllers import ControllerConfig, agent_rng, create_controller
+from agents.runconfig import RunConfig
 from agents.shapes import shape_from_spec
 from bus import keys
 from bus.messages import Event
-from bus.runconfig import RunConfig
 from recorder.foxglove import ViewBuilder
 from recorder.log import LogWriter
 from recorder.view import LiveView, Tap

@@ -14,10 +14,7 @@ import re
 from pathlib import Path
 
 from agents.errors import AgentsError
-from agents.shapes import load_shape
-from bus.errors import BusError
-from bus.messages import MAX_AGENTS
-from bus.runconfig import (
+from agents.runconfig import (
     BETA_STRATEGIES,
     CLOCKS,
     ESTIMATORS,
@@ -28,7 +25,10 @@ from bus.runconfig import (
     MIN_ETA,
     WIRE_OPTIONAL,
     RunConfig,
+    RunConfigError,
 )
+from agents.shapes import load_shape
+from bus.messages import MAX_AGENTS
 from deploy.runid import MAX_RUN_ID, RunIdError, check_run_id, logs_dir
 from recorder.checks import ALWAYS_RECORDED, DATA_KINDS
 
@@ -447,10 +447,10 @@ def run_config(
             **{name: getattr(args, name) for name in ROVER_FIELDS},
         }
         return RunConfig(**{**fields, **extra})
+    except RunConfigError as exc:
+        fail(parser, f"{_option_of(str(exc))}{exc}")
     except AgentsError as exc:
         fail(parser, f"--shape {args.shape}: {exc}")
-    except BusError as exc:
-        fail(parser, f"{_option_of(str(exc))}{exc}")
 
 
 # the rovers' and sensors' options: the RunConfig fields added after the paper's settings

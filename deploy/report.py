@@ -11,7 +11,7 @@ import os
 import sys
 from pathlib import Path
 
-from bus.runconfig import RunConfig
+from agents.runconfig import RunConfig
 from deploy import summary as report_lines
 from deploy.logevents import log_events
 from deploy.signals import SignalFlag

@@ -35,8 +35,7 @@ from cryptography.hazmat.primitives import hashes, serialization
 from cryptography.hazmat.primitives.asymmetric import ec
 from cryptography.x509.oid import ExtendedKeyUsageOID, NameOID
 
-from bus.errors import BusError
-from bus.runconfig import RunConfig
+from agents.runconfig import RunConfig, RunConfigError
 from bus.security import (
     AUTHS,
     NodeFiles,
@@ -389,7 +388,7 @@ def main(argv: list[str] | None = None) -> int:
         elif args.command == "config":
             try:
                 config = RunConfig.from_file(str(args.config))
-            except BusError as exc:
+            except RunConfigError as exc:
                 raise SecureError(f"--config: {exc}") from None
             write_config(args.dir, args.name, config, args.out, args.auth)
             print(f"{args.out}: {args.name} of run {config.run_id} ({args.auth})")

@@ -28,7 +28,7 @@ from typing import IO, Any
 
 from tqdm import tqdm
 
-from bus.runconfig import RunConfig
+from agents.runconfig import RunConfig
 from bus.security import with_protocol
 from bus.session import HUB_RUNTIME, SPOKE_RUNTIME, free_tcp_port, local_connect_endpoint
 from bus.signing import SECRET_ENV, new_secret

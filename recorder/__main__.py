@@ -15,7 +15,8 @@ import argparse  # noqa: E402
 import sys  # noqa: E402
 from pathlib import Path  # noqa: E402
 
-from bus.cli import add_bus_options, bus_config, config_option  # noqa: E402
+from agents.cli import config_option  # noqa: E402
+from bus.cli import add_bus_options, bus_config  # noqa: E402
 from bus.keys import KINDS  # noqa: E402
 from bus.shell import log, run_node  # noqa: E402
 from bus.signing import SigningError, secret_from_env  # noqa: E402

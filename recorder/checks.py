@@ -10,6 +10,7 @@ from __future__ import annotations
 import collections
 from dataclasses import dataclass
 
+from agents.runconfig import RunConfig
 from bus import keys
 from bus.errors import BusError, MessageError
 from bus.messages import (
@@ -23,7 +24,6 @@ from bus.messages import (
     WorldState,
     pack,
 )
-from bus.runconfig import RunConfig
 from bus.signing import Signer
 
 DATA_KINDS = ("sensor", "cmd", "telemetry", "state", "run", "event", "pose", "cmd_vel")

@@ -14,9 +14,9 @@ import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
 
+from agents.runconfig import RunConfig
 from bus import keys
 from bus.messages import Event
-from bus.runconfig import RunConfig
 from bus.signing import Signer
 from recorder.checks import (
     ALWAYS_RECORDED,

@@ -32,18 +32,17 @@ from typing import Any
 
 import zenoh
 
-from agents.node import STEP_WINDOW
+from agents.runconfig import RunConfig
+from agents.window import StepWindow
 from bus import keys
 from bus.cli import bus_config
-from bus.errors import BusError, MessageError
+from bus.errors import MessageError
 from bus.messages import Command, Sensor, Telemetry
-from bus.runconfig import RunConfig
 from bus.session import SPOKE_RUNTIME, BusConfig, free_tcp_port, local_connect_endpoint
-from bus.shell import log, reliable_publisher
+from bus.shell import log, open_bus, reliable_publisher
 from bus.stopflag import StopFlag, Stopped
 from recorder.errors import RecorderError
 from recorder.log import LogMessage, LogWriter, read_log
-from recorder.replay import open_bus
 
 NAME = "replay"
 REPLAYED = "/replayed"  # the suffix of the new node's topics in CF.mcap
@@ -87,12 +86,6 @@ def changed_config(config: RunConfig, changes: dict[str, Any]) -> RunConfig:
     if fixed:
         raise ValueError(f"--set cannot change {', '.join(fixed)} (the replayed run's keys)")
     return RunConfig.from_wire({**config.to_wire(), **changes})
-
-
-def fresh(last_k: int, k: int, window: int = STEP_WINDOW) -> bool:
-    """Whether an agent node that last answered ``last_k`` answers a reading of step ``k``
-    (agents.node.AgentLoop: its first reading at any step, then within the window ahead)."""
-    return last_k < 0 or last_k < k <= last_k + window
 
 
 @dataclass(frozen=True)
@@ -186,7 +179,7 @@ def parse_drive(parser: argparse.ArgumentParser, args: argparse.Namespace) -> Dr
     try:
         changes = parse_set(args.set or ())
         new_config = changed_config(reader_config, changes)
-    except (ValueError, BusError) as exc:  # RunConfigError is both
+    except ValueError as exc:  # RunConfigError is one
         parser.error(str(exc))
     if not args.listen:
         args.listen = [f"tcp/127.0.0.1:{free_tcp_port()}"]  # a private bus: no live run hears it
@@ -212,7 +205,6 @@ class Answers:
         self.cond = threading.Condition()
         self.cmd: dict[tuple[int, int], bytes] = {}
         self.telemetry: dict[tuple[int, int], bytes] = {}
-        self.last: dict[int, int] = {}  # agent: the last step it answered
 
     def _add(self, table: dict, agent: int, payload: bytes, is_cmd: bool) -> None:
         try:
@@ -221,8 +213,6 @@ class Answers:
             return
         with self.cond:
             table.setdefault((agent, k), payload)
-            if is_cmd:
-                self.last[agent] = max(self.last.get(agent, -1), k)
             self.cond.notify_all()
 
     def on_cmd(self, agent: int):
@@ -342,7 +332,7 @@ def feed(
     publishers = {
         i: reliable_publisher(session, keys.sensor(cfg.config.run_id, i)) for i in cfg.agents
     }
-    last = dict.fromkeys(cfg.agents, -1)
+    windows = {i: StepWindow() for i in cfg.agents}  # what each node answers, as it decides
     pending: dict[int, int | None] = dict.fromkeys(cfg.agents)
     unanswered: list[tuple[int, int]] = []
     published = 0
@@ -351,7 +341,9 @@ def feed(
         k = pending[agent]
         if k is not None:
             pending[agent] = None
-            if not answers.wait(agent, k, ANSWER_TIMEOUT, stop) and not stop.is_set():
+            if answers.wait(agent, k, ANSWER_TIMEOUT, stop):
+                windows[agent].answered(k)
+            elif not stop.is_set():
                 unanswered.append((agent, k))
 
     with tqdm(total=len(readings), unit="reading", disable=not cfg.progress, mininterval=0.5,
@@ -364,12 +356,10 @@ def feed(
                 k = Sensor.decode(message.data).k
             except MessageError:
                 k = None  # published all the same: the node counts and drops it
-            with answers.cond:  # the node may have followed readings out of the window
-                last[agent] = max(last[agent], answers.last.get(agent, -1))
             publishers[agent].put(message.data)
             published += 1
-            if k is not None and fresh(last[agent], k):
-                pending[agent] = last[agent] = k
+            if k is not None and windows[agent].admit(k) is None:
+                pending[agent] = k
             bar.update()
         for agent in cfg.agents:
             settle(agent)

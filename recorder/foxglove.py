@@ -56,11 +56,11 @@ from foxglove.messages import (
     Vector3,
 )
 
+from agents.runconfig import RunConfig
 from agents.shapes import shape_from_spec
 from bus import keys
 from bus.errors import MessageError
 from bus.messages import Event, unpack
-from bus.runconfig import RunConfig
 from recorder.errors import EvaluationError
 from recorder.similarity import Similarity, umeyama
 

@@ -23,10 +23,10 @@ from typing import IO, TYPE_CHECKING
 
 import numpy as np
 
+from agents.runconfig import RunConfig, RunConfigError
 from bus import keys
 from bus.errors import BusError
 from bus.messages import Event, Telemetry, WorldState
-from bus.runconfig import RunConfig
 from recorder.errors import LogError
 from recorder.mcap_reader import CHANNEL, DAMAGED, MESSAGE, read_records
 from recorder.mcap_writer import FastWriter
@@ -396,5 +396,5 @@ def read_log(
 def _config_from_metadata(path: Path, metadata: dict[str, str]) -> RunConfig:
     try:
         return RunConfig.from_wire(json.loads(metadata["config"]))
-    except (KeyError, json.JSONDecodeError, BusError) as exc:
+    except (KeyError, json.JSONDecodeError, RunConfigError) as exc:
         raise LogError(f"{path}: the 'run' metadata is not a run configuration: {exc}") from exc

@@ -36,9 +36,9 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from agents.errors import ShapeError
+from agents.runconfig import RunConfig
 from agents.shapes import Shape, shape_from_spec
 from bus import keys
-from bus.runconfig import RunConfig
 from recorder.errors import EvaluationError, LogError
 from recorder.frechet import checked_batches
 from recorder.log import WRONG_AGENTS, RunLog, quarantine_topic

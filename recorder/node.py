@@ -24,9 +24,9 @@ from pathlib import Path
 
 import zenoh
 
+from agents.runconfig import RunConfig
 from bus import keys
 from bus.messages import Flushed
-from bus.runconfig import RunConfig
 from bus.session import BusConfig, SessionError
 from bus.shell import log, open_when_ready
 from bus.signing import Signer

@@ -51,8 +51,8 @@ from matplotlib.lines import Line2D
 from tqdm import tqdm
 
 from agents.errors import ShapeError
+from agents.runconfig import RunConfig
 from agents.shapes import shape_from_spec
-from bus.runconfig import RunConfig
 from recorder.errors import EvaluationError, RecorderError
 from recorder.log import LogReader, read_log
 from recorder.metric import PeriodScore, evaluate_log, metric_topics, run_data, run_label

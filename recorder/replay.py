@@ -36,10 +36,11 @@ from tqdm import tqdm  # noqa: E402
 from bus import keys  # noqa: E402
 from bus.cli import OneLineErrors, add_bus_options, bus_config  # noqa: E402
 from bus.errors import BusError  # noqa: E402
-from bus.session import BusConfig, describe, open_session  # noqa: E402
-from bus.shell import log, open_when_ready, reliable_publisher  # noqa: E402
+from bus.session import BusConfig, describe  # noqa: E402
+from bus.shell import log, open_bus, reliable_publisher  # noqa: E402
 from bus.stopflag import Stopped  # noqa: E402
 from recorder.drain import in_flight  # noqa: E402
+from recorder.drive import drive, parse_drive  # noqa: E402
 from recorder.errors import RecorderError  # noqa: E402
 from recorder.foxglove import ViewBuilder  # noqa: E402
 from recorder.log import LogMessage, LogReader  # noqa: E402
@@ -209,14 +210,6 @@ def wait_until_read(stop: StopFlag) -> None:
         stop.wait(DRAIN_POLL)
 
 
-def open_bus(bus: BusConfig, stop: StopFlag) -> zenoh.Session:
-    """A client waits for its hub (30 s); a listening peer opens at once or fails at once
-    (a port in use: the world's, or another replay's)."""
-    if bus.mode == "client":
-        return open_when_ready(bus, 30.0, stop)
-    return open_session(bus)
-
-
 def run(cfg: ReplayConfig, stop: StopFlag) -> int:
     reader = LogReader(cfg.path)
     run_id = reader.config.run_id
@@ -355,9 +348,7 @@ def parse(argv: list[str] | None = None):
     parser = build_parser()
     args = parser.parse_args(argv)
     if args.drive_agent is not None:
-        from recorder.drive import parse_drive  # the drive's own checks
-
-        return parse_drive(parser, args)
+        return parse_drive(parser, args)  # the drive's own checks
     for option in ("set", "out"):
         if getattr(args, option) is not None:
             parser.error(f"--{option} needs --drive-agent")
@@ -396,8 +387,6 @@ def main(argv: list[str] | None = None) -> int:
     try:
         if isinstance(cfg, ReplayConfig):
             return run(cfg, stop)
-        from recorder.drive import drive
-
         return drive(cfg, stop)
     except Stopped as exc:
         log(NAME, str(exc))

@@ -13,10 +13,10 @@ import os
 import time
 from pathlib import Path
 
+from agents.runconfig import RunConfig
 from bus import keys
 from bus.errors import MessageError
 from bus.messages import Event, WorldState
-from bus.runconfig import RunConfig
 from bus.shell import log
 from recorder.errors import RecorderError
 from recorder.foxglove import TOPICS as VIEW_TOPICS

@@ -20,10 +20,10 @@ import pytest
 
 from agents.beta import STRATEGIES
 from agents.errors import ShapeError
+from agents.runconfig import ESTIMATORS, RunConfig, RunConfigError
 from agents.shapes import load_shape
 from bus import keys, messages
 from bus.links import LinkTable
-from bus.runconfig import ESTIMATORS, RunConfig, RunConfigError
 
 DOCS = Path(__file__).resolve().parent.parent / "docs"
 RUN_MARK, AGENT_MARK = "RUNMARK", 987654

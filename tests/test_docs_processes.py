@@ -12,7 +12,7 @@ from pathlib import Path
 
 import pytest
 
-from bus.runconfig import RunConfig
+from agents.runconfig import RunConfig
 from bus.session import free_tcp_port
 
 pytestmark = pytest.mark.processes

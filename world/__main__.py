@@ -3,7 +3,8 @@
 import argparse
 import sys
 
-from bus.cli import add_bus_options, bus_config, config_option
+from agents.cli import config_option
+from bus.cli import add_bus_options, bus_config
 from bus.shell import run_node
 from world.node import WorldNodeConfig, main
 

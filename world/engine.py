@@ -21,9 +21,9 @@ from __future__ import annotations
 import math
 from typing import Any
 
+from agents.runconfig import RunConfig
 from bus.links import LinkEmulator, LinkTable, steps_of
 from bus.messages import MAX_DISPLACEMENT, Command, Sensor, WorldState
-from bus.runconfig import RunConfig
 from world.model import WorldModel, config_step_seconds
 from world.stats import LinkStats, Rejections
 

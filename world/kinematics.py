@@ -30,7 +30,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-from bus import runconfig
+from agents import runconfig
 from world.errors import WorldError
 
 KINEMATICS = runconfig.KINEMATICS

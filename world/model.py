@@ -25,8 +25,8 @@ from collections.abc import Sequence
 import numpy as np
 
 from agents.phase import initial_phase
+from agents.runconfig import RunConfig
 from bus.messages import Sensor
-from bus.runconfig import RunConfig
 from world import kinematics
 from world.errors import WorldError
 from world.kinematics import Limits

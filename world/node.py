@@ -32,11 +32,11 @@ from dataclasses import dataclass
 
 import zenoh
 
+from agents.runconfig import RunConfig
 from bus import keys
 from bus.callbacks import direct
 from bus.errors import BusError, MessageError
 from bus.messages import CmdVel, Command, Event, Flushed
-from bus.runconfig import RunConfig
 from bus.session import BusConfig, open_session
 from bus.shell import log, reliable_publisher
 from bus.signing import Signer, secret_from_env

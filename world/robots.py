@@ -22,9 +22,9 @@ import time
 from collections.abc import Callable, Iterable
 from dataclasses import dataclass
 
+from agents.runconfig import RunConfig
 from bus.errors import MessageError
 from bus.messages import Pose
-from bus.runconfig import RunConfig
 from world.kinematics import Limits, track
 from world.stats import Rejections
 

@@ -26,7 +26,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import IO
 
-from bus.runconfig import RunConfig
+from agents.runconfig import RunConfig
 from bus.session import HUB_RUNTIME, SPOKE_RUNTIME
 from bus.signing import SECRET_ENV, new_secret
 from deploy.children import spawn

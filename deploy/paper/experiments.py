@@ -10,8 +10,8 @@ from __future__ import annotations
 from dataclasses import dataclass, field, replace
 
 from agents.beta import STRATEGIES
+from agents.runconfig import RunConfig
 from bus.links import LinkParams, LinkTable
-from bus.runconfig import RunConfig
 
 FOURIER = ("fourier1", "fourier2", "fourier3", "fourier4", "fourier5")
 POLYGONS = ("square", "heart", "star")

@@ -23,7 +23,7 @@ from typing import Any
 
 from tqdm import tqdm
 
-from bus.runconfig import RunConfig
+from agents.runconfig import RunConfig
 from deploy.inproc import run_inproc
 from deploy.paper import PaperError
 from deploy.paper.experiments import Setting

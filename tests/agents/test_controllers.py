@@ -159,7 +159,7 @@ def test_method2_needs_a_generator():
 def test_the_controller_configuration_is_the_run_configurations_controller_fields():
     from dataclasses import fields
 
-    from bus.runconfig import CONTROLLER_FIELDS, RunConfig
+    from agents.runconfig import CONTROLLER_FIELDS, RunConfig
 
     assert tuple(f.name for f in fields(ControllerConfig)) == CONTROLLER_FIELDS
     run = RunConfig(method=2, n_agents=5, beta="time-increase", beta_params={"slope": 0.2})

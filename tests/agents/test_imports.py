@@ -1,4 +1,12 @@
-"""agents/ is what ships to a robot: it must not import world/, recorder/ or deploy/."""
+"""The layers and what each may import.
+
+From the bottom: bus (messages, keys, sessions: the only package that knows Zenoh),
+agents (the controllers and the run configuration: what ships to a robot), world,
+recorder, deploy. A package imports only packages below it: bus nothing of agents,
+world, recorder or deploy; agents nothing of world, recorder or deploy; world nothing of
+recorder or deploy; recorder nothing of deploy. No two modules import each other, by
+any path, even inside functions.
+"""
 
 import ast
 import subprocess
@@ -7,36 +15,99 @@ from pathlib import Path
 
 import pytest
 
-AGENTS = Path(__file__).resolve().parents[2] / "agents"
-FORBIDDEN = ("world", "recorder", "deploy")
+ROOT = Path(__file__).resolve().parents[2]
+LAYERS = ("bus", "agents", "world", "recorder", "deploy")  # each may import those before it
+
+
+def module_name(path):
+    parts = path.relative_to(ROOT).with_suffix("").parts
+    return ".".join(parts[:-1] if parts[-1] == "__init__" else parts)
 
 
 def imported_modules(path):
+    """Every module an import statement of ``path`` names, wherever the statement is
+    (``from a import b`` names a and, if it is one, the module a.b)."""
     tree = ast.parse(path.read_text(encoding="utf-8"))
     for node in ast.walk(tree):
         if isinstance(node, ast.Import):
             yield from (alias.name for alias in node.names)
         elif isinstance(node, ast.ImportFrom) and node.module and node.level == 0:
             yield node.module
+            yield from (f"{node.module}.{alias.name}" for alias in node.names)
 
 
-def test_no_agents_module_names_a_forbidden_package():
-    files = sorted(AGENTS.rglob("*.py"))
-    assert len(files) >= 7
-    for path in files:
+def modules():
+    return {module_name(p): p for layer in LAYERS for p in sorted((ROOT / layer).rglob("*.py"))}
+
+
+def test_no_package_imports_a_package_above_it():
+    found = modules()
+    assert len(found) > 80
+    for name, path in found.items():
+        allowed = LAYERS[: LAYERS.index(name.split(".")[0]) + 1]
         for module in imported_modules(path):
-            assert module.split(".")[0] not in FORBIDDEN, f"{path.name} imports {module}"
+            top = module.split(".")[0]
+            assert top not in LAYERS or top in allowed, f"{name} imports {module}"
+
+
+def cycles(graph):
+    """The strongly connected components of more than one module (Tarjan's algorithm)."""
+    index, low, stack, on_stack, found = {}, {}, [], set(), []
+
+    def visit(v):
+        index[v] = low[v] = len(index)
+        stack.append(v)
+        on_stack.add(v)
+        for w in graph[v]:
+            if w not in index:
+                visit(w)
+                low[v] = min(low[v], low[w])
+            elif w in on_stack:
+                low[v] = min(low[v], index[w])
+        if low[v] == index[v]:
+            component = []
+            while not component or component[-1] != v:
+                component.append(stack.pop())
+                on_stack.discard(component[-1])
+            if len(component) > 1:
+                found.append(sorted(component))
+
+    for v in graph:
+        if v not in index:
+            visit(v)
+    return found
+
+
+def test_no_import_circle_between_modules():
+    found = modules()
+    graph = {
+        name: {m for m in imported_modules(path) if m in found and m != name}
+        for name, path in found.items()
+    }
+    assert cycles({"a": {"b"}, "b": {"c"}, "c": {"a"}, "d": {"a"}}) == [["a", "b", "c"]]
+    assert cycles(graph) == []
 
 
 @pytest.mark.processes
-def test_the_agent_process_loads_no_forbidden_package_and_no_numpy():
+def test_the_agent_process_loads_no_higher_package_and_no_numpy():
     code = (
         "import sys, agents.node, agents.__main__, agents.controllers, agents.shapes\n"
         "print(' '.join(sorted({m.split('.')[0] for m in sys.modules})))"
     )
     loaded = subprocess.run(
-        [sys.executable, "-c", code], capture_output=True, text=True, check=True
+        [sys.executable, "-c", code], capture_output=True, text=True, check=True, cwd=ROOT
     ).stdout.split()
     assert "agents" in loaded and "zenoh" in loaded
-    for package in (*FORBIDDEN, "numpy"):
+    for package in ("world", "recorder", "deploy", "numpy"):
         assert package not in loaded
+
+
+@pytest.mark.processes
+def test_python_m_recorder_replay_loads_replay_once():
+    """As __main__ only: no module it imports imports recorder.replay back."""
+    timing = subprocess.run(
+        [sys.executable, "-X", "importtime", "-m", "recorder.replay", "--help"],
+        capture_output=True, text=True, check=True, cwd=ROOT,
+    ).stderr  # fmt: skip
+    loaded = {line.rsplit("|", 1)[-1].strip() for line in timing.splitlines()}
+    assert "recorder.drive" in loaded and "recorder.replay" not in loaded

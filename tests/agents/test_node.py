@@ -6,7 +6,7 @@ import sys
 import pytest
 from conftest import agent_command
 
-from bus.runconfig import RunConfig
+from agents.runconfig import RunConfig
 from bus.session import free_tcp_port
 
 pytestmark = pytest.mark.processes

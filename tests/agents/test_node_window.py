@@ -10,9 +10,9 @@ import pytest
 import zenoh
 from conftest import agent_command
 
+from agents.runconfig import RunConfig
 from bus import keys
 from bus.messages import Sensor, WorldState
-from bus.runconfig import RunConfig
 from bus.session import free_tcp_port, spoke_config
 from bus.shell import open_when_ready
 

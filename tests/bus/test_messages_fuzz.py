@@ -20,6 +20,7 @@ from fuzzing import FAST
 from hypothesis import given
 from hypothesis import strategies as st
 
+from agents.runconfig import BETA_STRATEGIES, RunConfig, RunConfigError
 from bus.errors import MessageError
 from bus.messages import (
     MAX_DISPLACEMENT,
@@ -31,7 +32,6 @@ from bus.messages import (
     WorldState,
     unpack,
 )
-from bus.runconfig import BETA_STRATEGIES, RunConfig, RunConfigError
 
 pytestmark = pytest.mark.filterwarnings("ignore::hypothesis.errors.HypothesisWarning")
 REASONS = {

@@ -12,8 +12,8 @@ import numpy as np
 import pytest
 from conftest import agent_command
 
+from agents.runconfig import RunConfig
 from bus import keys
-from bus.runconfig import RunConfig
 from bus.security import ca_file, encode
 from bus.session import free_tcp_port
 from deploy.secure import init, write_config

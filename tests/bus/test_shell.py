@@ -7,10 +7,10 @@ import time
 import pytest
 import zenoh
 
+from agents.runconfig import RunConfig
 from bus import keys
 from bus.errors import BusError
 from bus.messages import pack
-from bus.runconfig import RunConfig
 from bus.session import free_tcp_port, hub_config, open_session, spoke_config
 from bus.shell import fetch_run_config, open_when_ready
 from bus.stopflag import StopFlag, Stopped
@@ -34,7 +34,7 @@ def test_the_world_s_configuration_is_fetched_and_a_forgers_skipped():
         forged = hub.declare_queryable(keys.world_run(RUN), replying(b"\x81\x91\x01\x01"))
         real = hub.declare_queryable(keys.world_run(RUN), replying(CONFIG.encode()))
         with open_when_ready(spoke_config(port, mode="client"), 10) as spoke:
-            assert fetch_run_config(spoke, RUN, 10, StopFlag()) == CONFIG
+            assert fetch_run_config(spoke, RUN, 10, StopFlag(), decode=RunConfig.decode) == CONFIG
         forged.undeclare()
         real.undeclare()
 
@@ -47,7 +47,7 @@ def test_only_invalid_replies_end_in_one_error_that_says_so():
         forged = hub.declare_queryable(keys.world_run(RUN), replying(pack(bad)))
         with open_when_ready(spoke_config(port, mode="client"), 10) as spoke:
             with pytest.raises(BusError, match="refused .* n_agents") as err:
-                fetch_run_config(spoke, RUN, 1.0, StopFlag())
+                fetch_run_config(spoke, RUN, 1.0, StopFlag(), decode=RunConfig.decode)
             assert "\n" not in str(err.value)
         forged.undeclare()
 
@@ -65,6 +65,6 @@ def test_a_set_stop_flag_ends_the_waits_at_once():
     ):
         with open_session(spoke_config(port, mode="client")) as spoke:
             with pytest.raises(Stopped) as err:
-                fetch_run_config(spoke, RUN, 30, stop)
+                fetch_run_config(spoke, RUN, 30, stop, decode=RunConfig.decode)
     assert time.monotonic() - start < 5.0
     assert err.value.exit_status == 130

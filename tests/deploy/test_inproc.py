@@ -11,11 +11,11 @@ import numpy as np
 import pytest
 
 from agents.phase import initial_phase
+from agents.runconfig import RunConfig
 from agents.shapes import builtin_shape
 from bus import keys
 from bus.links import LinkTable
 from bus.messages import Command, Event, Sensor
-from bus.runconfig import RunConfig
 from deploy.inproc import run_inproc
 from deploy.run_swarm import main as run_swarm_main
 from recorder.log import read_log

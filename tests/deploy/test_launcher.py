@@ -7,7 +7,7 @@ import threading
 
 import pytest
 
-from bus.runconfig import RunConfig
+from agents.runconfig import RunConfig
 from deploy import run_swarm
 from deploy.runid import MAX_RUN_ID, RunIdError, default_run_id, reserve, reserve_default
 from deploy.summary import (

@@ -7,7 +7,7 @@ import hashlib
 
 import pytest
 
-from bus.runconfig import RunConfig
+from agents.runconfig import RunConfig
 from bus.links import LinkTable
 from deploy.inproc import run_inproc
 

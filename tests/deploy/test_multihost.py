@@ -18,9 +18,9 @@ import numpy as np
 import pytest
 from conftest import wait_for
 
+from agents.runconfig import RunConfig
 from bus import keys
 from bus.links import LinkTable
-from bus.runconfig import RunConfig
 from deploy.multihost.lan import Lan, LanError, Placement, run_across, unavailable
 from deploy.swarm import SwarmOptions, run_swarm
 from recorder.log import read_log

@@ -3,7 +3,7 @@ configuration; bad values exit 2 naming the option."""
 
 import pytest
 
-from bus.runconfig import RunConfig
+from agents.runconfig import RunConfig
 from deploy import run_swarm
 
 

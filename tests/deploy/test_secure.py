@@ -12,8 +12,8 @@ import zenoh
 from cryptography import x509
 from cryptography.x509.oid import NameOID
 
+from agents.runconfig import RunConfig
 from bus import keys
-from bus.runconfig import RunConfig
 from bus.security import (
     SecurityError,
     access_control,

@@ -35,10 +35,10 @@ from conftest import (
     wait_for_processes,
 )
 
+from agents.runconfig import RunConfig
 from bus import keys
 from bus.links import LinkTable
 from bus.messages import Command, Event, Telemetry, WorldState, pack
-from bus.runconfig import RunConfig
 from bus.session import free_tcp_port, open_session, spoke_config
 from deploy import run_swarm as run_swarm_cli
 from deploy.inproc import run_inproc

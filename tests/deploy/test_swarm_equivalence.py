@@ -13,11 +13,11 @@ import numpy as np
 import pytest
 
 from agents.controllers import ControllerConfig, agent_rng, create_controller
+from agents.runconfig import BETA_STRATEGIES, ESTIMATORS, RunConfig
 from agents.shapes import shape_from_spec
 from bus import keys
 from bus.links import LinkTable
 from bus.messages import Command, Sensor
-from bus.runconfig import BETA_STRATEGIES, ESTIMATORS, RunConfig
 from deploy.inproc import run_inproc
 from recorder.log import read_log
 from recorder.metric import evaluate_log

@@ -12,7 +12,7 @@ import sys
 import time
 from pathlib import Path
 
-from bus.runconfig import RunConfig
+from agents.runconfig import RunConfig
 from bus.session import HUB_RUNTIME, SPOKE_RUNTIME, free_tcp_port
 
 

@@ -5,9 +5,9 @@ import json
 
 import pytest
 
+from agents.runconfig import RunConfig
 from bus import keys
 from bus.messages import Event
-from bus.runconfig import RunConfig
 from deploy.inproc import run_inproc
 from recorder.evaluate import main
 from recorder.log import LogWriter, read_log

@@ -11,9 +11,9 @@ import types
 
 import pytest
 
+from agents.runconfig import RunConfig
 from bus import keys
 from bus.messages import Event, Telemetry, WorldState, pack
-from bus.runconfig import RunConfig
 from deploy.inproc import run_inproc
 from recorder.evaluate import build_parser, main
 from recorder.log import (

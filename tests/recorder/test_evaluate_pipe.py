@@ -7,7 +7,7 @@ import sys
 
 import pytest
 
-from bus.runconfig import RunConfig
+from agents.runconfig import RunConfig
 from deploy.inproc import run_inproc
 
 pytestmark = pytest.mark.processes

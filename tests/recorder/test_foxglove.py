@@ -11,10 +11,10 @@ import pytest
 from mcap.reader import make_reader
 from mcap_protobuf.decoder import DecoderFactory
 
+from agents.runconfig import RunConfig
 from agents.shapes import shape_from_spec
 from bus import keys
 from bus.messages import Event, Telemetry, WorldState, pack
-from bus.runconfig import RunConfig
 from deploy.inproc import run_inproc
 from recorder.foxglove import (
     EVENTS_TOPIC,

@@ -12,10 +12,10 @@ import math
 import pytest
 
 from agents.controllers import ControllerConfig, agent_rng, create_controller
+from agents.runconfig import RunConfig
 from agents.shapes import shape_from_spec
 from bus import keys
 from bus.messages import Event, Telemetry, WorldState, pack, unpack
-from bus.runconfig import RunConfig
 from recorder.foxglove import (
     METRICS_TOPIC,
     SCENE_TOPIC,

@@ -9,7 +9,7 @@ from pathlib import Path
 
 import matplotlib.image
 
-from bus.runconfig import RunConfig
+from agents.runconfig import RunConfig
 from deploy.inproc import run_inproc
 from recorder.foxglove import EVENTS_TOPIC, FRAME, METRICS_SCHEMA, METRICS_TOPIC, SCENE_TOPIC
 

@@ -6,9 +6,9 @@ import pytest
 from mcap.reader import make_reader
 from mcap.writer import Writer
 
+from agents.runconfig import RunConfig
 from bus import keys
 from bus.messages import WorldState
-from bus.runconfig import RunConfig
 from deploy.inproc import run_inproc
 from recorder.errors import LogError
 from recorder.log import LogWriter, read_log

@@ -4,7 +4,7 @@ traceback of another kind."""
 
 import pytest
 
-from bus.runconfig import RunConfig
+from agents.runconfig import RunConfig
 from deploy.inproc import run_inproc
 from recorder.errors import LogError
 from recorder.log import read_log

@@ -16,8 +16,8 @@ from mcap.stream_reader import StreamReader
 from mcap.writer import CompressionType, IndexType, Writer
 
 import recorder.mcap_reader as mcap_reader
+from agents.runconfig import RunConfig
 from bus import keys
-from bus.runconfig import RunConfig
 from deploy.inproc import run_inproc
 from recorder.errors import LogError
 from recorder.log import LogReader, LogWriter, read_log

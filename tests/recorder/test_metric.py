@@ -5,10 +5,10 @@ import math
 import numpy as np
 import pytest
 
+from agents.runconfig import RunConfig
 from agents.shapes import shape_from_spec
 from bus import keys
 from bus.messages import Event, Telemetry, WorldState
-from bus.runconfig import RunConfig
 from deploy.inproc import run_inproc
 from recorder.errors import EvaluationError
 from recorder.log import LogWriter, read_log

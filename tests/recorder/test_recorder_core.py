@@ -15,10 +15,10 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from mcap.reader import make_reader
 
+from agents.runconfig import RunConfig
 from bus import keys
 from bus.errors import MessageError
 from bus.messages import Command, Event, Sensor, Telemetry, WorldState, pack, unpack
-from bus.runconfig import RunConfig
 from bus.signing import Signer, new_secret
 from recorder.__main__ import parse, record_option
 from recorder.checks import QUARANTINE_BURST, QUARANTINE_RATE

@@ -14,10 +14,10 @@ import pytest
 from mcap.reader import make_reader
 from recorder_procs import run_once
 
+from agents.runconfig import RunConfig
 from bus import keys
 from bus.links import LinkTable
 from bus.messages import Command, Event, Sensor, WorldState
-from bus.runconfig import RunConfig
 from recorder.log import read_log
 from recorder.steps import step_ns
 

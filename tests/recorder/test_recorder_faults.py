@@ -14,9 +14,9 @@ from conftest import Proc, wait_for
 from mcap.reader import make_reader
 from recorder_procs import Procs, run_once
 
+from agents.runconfig import RunConfig
 from bus import keys
 from bus.messages import Event, WorldState, pack
-from bus.runconfig import RunConfig
 from bus.session import spoke_config
 from bus.shell import open_when_ready
 from bus.signing import new_secret

@@ -11,8 +11,8 @@ from mcap.reader import make_reader
 from mcap.stream_reader import StreamReader
 from recorder_procs import Procs
 
+from agents.runconfig import RunConfig
 from bus import keys
-from bus.runconfig import RunConfig
 from recorder.evaluate import main as evaluate_main
 from recorder.log import LogWriter, read_log
 from recorder.recover import default_out, main

@@ -10,9 +10,9 @@ import numpy as np
 import pytest
 from PIL import Image
 
+from agents.runconfig import RunConfig
 from bus import keys
 from bus.messages import WorldState
-from bus.runconfig import RunConfig
 from deploy.inproc import run_inproc
 from recorder.log import LogReader, LogWriter
 from recorder.metric import PeriodScore

@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 from conftest import DEADLINE, wait_for
 
-from bus.runconfig import RunConfig
+from agents.runconfig import RunConfig
 from deploy.inproc import run_inproc
 from recorder.render import HEIGHT_RATIO, Frames, frame_steps, main, read_scene
 

@@ -13,9 +13,9 @@ from pathlib import Path
 import pytest
 from conftest import DEADLINE, wait_for
 
+from agents.runconfig import RunConfig
 from bus import keys
 from bus.callbacks import direct
-from bus.runconfig import RunConfig
 from bus.session import BusConfig, free_tcp_port
 from bus.shell import open_when_ready
 from deploy.inproc import run_inproc

@@ -11,12 +11,12 @@ from pathlib import Path
 import pytest
 from conftest import DEADLINE, wait_for
 
+from agents.runconfig import RunConfig
 from bus import keys
 from bus.links import LinkTable
 from bus.messages import Command, Sensor, Telemetry
-from bus.runconfig import RunConfig
 from deploy.inproc import run_inproc
-from recorder.drive import REPLAYED, distances, fresh, parse_set
+from recorder.drive import REPLAYED, distances, parse_set
 from recorder.log import LogReader, read_log
 
 pytestmark = pytest.mark.processes
@@ -183,8 +183,6 @@ def test_the_pure_parts():
         "beta": "achievement-increase",
         "beta_params": {"gain": 2},
     }
-    assert fresh(-1, 500) and fresh(3, 4) and fresh(3, 103)
-    assert not fresh(3, 3) and not fresh(3, 2) and not fresh(3, 104)
     a, b = Command(0, (1.0, 0.0)), Command(0, (1.0, 1.0))
     lines = distances({(0, 0): a, (0, 150): a}, {(0, 0): b, (0, 150): a}, 100)
     assert [(d.period, d.count, d.mean, d.max) for d in lines] == [(0, 1, 1.0, 1.0), (1, 1, 0, 0)]

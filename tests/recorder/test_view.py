@@ -20,7 +20,7 @@ import websockets
 from mcap.records import Schema
 from mcap_protobuf.decoder import DecoderFactory
 
-from bus.runconfig import RunConfig
+from agents.runconfig import RunConfig
 from deploy import run_swarm
 from deploy.inproc import run_inproc
 from recorder.foxglove import SCENE_TOPIC

@@ -11,7 +11,7 @@ import sys
 import pytest
 from test_view import check_increasing, free_port, scenes
 
-from bus.runconfig import RunConfig
+from agents.runconfig import RunConfig
 from deploy.inproc import run_inproc
 from recorder.foxglove import SCENE_TOPIC
 from recorder.log import read_log

@@ -3,9 +3,9 @@ import math
 import numpy as np
 import pytest
 
+from agents.runconfig import RunConfig
 from bus.links import LinkTable
 from bus.messages import Command
-from bus.runconfig import RunConfig
 from world.engine import StepEngine
 from world.errors import WorldError
 from world.model import WorldModel, draw_frames, initial_positions

@@ -11,9 +11,9 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from mcap.reader import make_reader
 
+from agents.runconfig import WIRE_OPTIONAL, RunConfig, RunConfigError
 from bus.links import LinkTable
 from bus.messages import Command
-from bus.runconfig import WIRE_OPTIONAL, RunConfig, RunConfigError
 from deploy.inproc import run_inproc
 from recorder.log import read_log
 from recorder.metric import evaluate_log

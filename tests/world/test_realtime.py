@@ -5,9 +5,9 @@ import random
 
 import pytest
 
+from agents.runconfig import RunConfig
 from bus.links import LinkTable
 from bus.messages import Command
-from bus.runconfig import RunConfig
 from world.engine import StepEngine
 from world.errors import WorldError
 from world.realtime import DelayQueue, RealtimeClock, tick_at_or_after

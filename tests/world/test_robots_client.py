@@ -8,7 +8,7 @@ import pytest
 import zenoh
 from worldproc import Watcher, WorldProcs
 
-from bus.runconfig import RunConfig
+from agents.runconfig import RunConfig
 
 pytestmark = pytest.mark.processes
 

@@ -15,10 +15,10 @@ import zenoh
 from mcap.reader import make_reader
 from worldproc import Watcher, WorldProcs
 
+from agents.runconfig import RunConfig
 from agents.shapes import shape_from_spec
 from bus import keys
 from bus.messages import CmdVel, Pose
-from bus.runconfig import RunConfig
 from deploy.inproc import run_inproc
 from deploy.summary import FORMED as FORMED_FRACTION
 from recorder.log import read_log

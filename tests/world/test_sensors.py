@@ -8,8 +8,8 @@ import statistics
 import numpy as np
 import pytest
 
+from agents.runconfig import RunConfig
 from bus.messages import Command
-from bus.runconfig import RunConfig
 from deploy.inproc import run_inproc
 from recorder.log import read_log
 from world.engine import StepEngine

@@ -4,8 +4,8 @@ pure function of seed, agent and step, whichever process draws it)."""
 
 import pytest
 
+from agents.runconfig import RunConfig
 from bus import keys
-from bus.runconfig import RunConfig
 from deploy.inproc import run_inproc
 from deploy.runid import logs_dir
 from deploy.swarm import SwarmOptions, run_swarm

@@ -4,7 +4,7 @@ import signal
 
 import pytest
 
-from bus.runconfig import RunConfig
+from agents.runconfig import RunConfig
 from world.__main__ import parse
 from world.node import exit_status, step_time_summary
 from world.stats import tick_stats

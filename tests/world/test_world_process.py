@@ -8,10 +8,10 @@ import pytest
 from conftest import wait_for
 from worldproc import Watcher, WorldProcs
 
+from agents.runconfig import RunConfig
 from bus import keys
 from bus.links import LinkTable
 from bus.messages import Command
-from bus.runconfig import RunConfig
 from bus.signing import SECRET_ENV, Signer, new_secret
 from deploy.inproc import run_inproc
 

@@ -17,9 +17,9 @@ from pathlib import Path
 import zenoh
 from conftest import wait_for
 
+from agents.runconfig import RunConfig
 from bus import keys
 from bus.messages import Event, WorldState
-from bus.runconfig import RunConfig
 from bus.session import free_tcp_port, spoke_config
 from bus.shell import open_when_ready
 

@@ -4,10 +4,10 @@ import math
 import pytest
 
 from agents.beta import STRATEGIES
+from agents.runconfig import BETA_STRATEGIES, MAX_RUN_ID, MIN_ETA, RunConfig, RunConfigError
 from bus.errors import MessageError
 from bus.links import LinkTable
 from bus.messages import MAX_AGENTS, pack
-from bus.runconfig import BETA_STRATEGIES, MAX_RUN_ID, MIN_ETA, RunConfig, RunConfigError
 
 
 def test_defaults_are_the_papers():

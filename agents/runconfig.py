@@ -1,7 +1,10 @@
 """The run configuration: what `swarm/<run>/world/run` carries and the log stores as `run`.
 
-It depends on two pure modules of agents/ (the beta strategies and the shapes), which
-define what a valid strategy and shape are; nothing else of agents/ is imported.
+It lives in agents/ because what makes a configuration valid is mostly the agents':
+the controller's parameters (``check_controller``, which ``ControllerConfig`` shares),
+the beta strategies (agents/beta.py) and the shapes (agents/shapes.py). It uses bus/
+for the message format, the key rules and the link table; bus/ never imports it, and
+world/, recorder/ and deploy/ take it from here.
 """
 
 from __future__ import annotations
@@ -18,7 +21,7 @@ from agents import beta as beta_strategies
 from agents.errors import AgentsError
 from agents.shapes import MAX_EXTENT, check_scale, shape_from_spec
 from bus import keys
-from bus.errors import BusError, short_repr
+from bus.errors import short_repr
 from bus.links import LinkError, LinkTable
 from bus.messages import MAX_AGENTS, MAX_DISPLACEMENT, pack, unpack
 
@@ -59,7 +62,7 @@ MAX_SECONDS = 1e6  # dt, cmd_timeout, step_timeout (a timeout must fit threading
 MAX_COMMAND = MAX_DISPLACEMENT
 
 
-class RunConfigError(BusError, ValueError):
+class RunConfigError(AgentsError, ValueError):
     """A run configuration value out of its range."""
 
 
