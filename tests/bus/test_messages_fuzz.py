@@ -28,6 +28,7 @@ from wire_fuzz import (
     values,
 )
 
+from agents.runconfig import BETA_STRATEGIES, RunConfig, RunConfigError
 from bus.errors import MessageError
 from bus.messages import (
     MAX_DISPLACEMENT,
@@ -38,7 +39,6 @@ from bus.messages import (
     Telemetry,
     WorldState,
 )
-from bus.runconfig import BETA_STRATEGIES, RunConfig, RunConfigError
 
 pytestmark = pytest.mark.filterwarnings("ignore::hypothesis.errors.HypothesisWarning")
 RECORDS = (Sensor, Command, Telemetry, WorldState, Event)

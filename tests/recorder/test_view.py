@@ -12,7 +12,7 @@ from pathlib import Path
 import pytest
 from foxglove_client import check_increasing, free_port, scenes
 
-from bus.runconfig import RunConfig
+from agents.runconfig import RunConfig
 from deploy import run_swarm
 from deploy.inproc import run_inproc
 from recorder.foxglove import SCENE_TOPIC
