@@ -9,8 +9,8 @@ from __future__ import annotations
 
 import argparse
 import math
-import os
 import re
+import tempfile
 from pathlib import Path
 
 from agents.errors import AgentsError
@@ -333,18 +333,26 @@ def _check_number(parser, name: str, value: float, low: float, high: float, *, o
         fail(parser, f"--{name} must lie in {bracket}{low:g}, {high:g}], got {value:g}")
 
 
-def _check_writable_file(parser, option: str, path: Path, *, force: bool) -> None:
-    """``path`` can be created as a file: not a folder, its folder writable, not existing
-    (unless ``force``)."""
+def _check_writable_file(parser, option: str, path: Path, *, force: bool, folder_made=True):
+    """``path`` can be created as a file: not a folder, not existing (unless ``force``), in
+    a folder where a file can be made (tried: root may write anywhere but on a read-only
+    disk). ``folder_made``: a missing folder is created (else it must exist)."""
     if path.is_dir():
         fail(parser, f"{option} {path} is a folder, not a file")
     if path.exists() and not force:
         fail(parser, f"{option} {path} exists (--force writes over it)")
     parent = path.parent
+    if not folder_made and not parent.is_dir():
+        fail(parser, f"{option} {path}: no such folder {parent}")
     while not parent.exists():
         parent = parent.parent
-    if not parent.is_dir() or not os.access(parent, os.W_OK | os.X_OK):
+    if not parent.is_dir():
         fail(parser, f"{option} {path}: {parent} is not a writable folder")
+    try:
+        with tempfile.TemporaryFile(dir=parent):
+            pass
+    except OSError as exc:
+        fail(parser, f"{option} {path}: cannot write in {parent} ({exc.strerror})")
 
 
 def check_options(parser: argparse.ArgumentParser, args: argparse.Namespace) -> None:
@@ -396,7 +404,7 @@ def check_options(parser: argparse.ArgumentParser, args: argparse.Namespace) -> 
             fail(parser, "--plot needs the evaluation; drop --no-eval")
         if args.plot.suffix.lower() not in PLOT_SUFFIXES:
             fail(parser, f"--plot {args.plot}: use one of {', '.join(PLOT_SUFFIXES)}")
-        _check_writable_file(parser, "--plot", args.plot, force=True)
+        _check_writable_file(parser, "--plot", args.plot, force=True, folder_made=False)
         if args.out is not None and args.plot.resolve() == args.out.resolve():
             fail(parser, "--plot and --out name the same file")
 

@@ -48,7 +48,7 @@ def report_swarm(args, config: RunConfig, result: SwarmResult, stop: SignalFlag)
         restarts=result.restarts,
         drops=drops(events),
     )
-    code = print_report(args, report, "", stop)
+    code = print_report(args, report, "", stop, config)
     if result.died and report.signal is None:
         died = {n: report_lines.describe_exit(c) for n, c in result.died.items()}
         say(f"processes that died: {died}; their output is in {result.logs}", file=sys.stderr)
@@ -57,7 +57,7 @@ def report_swarm(args, config: RunConfig, result: SwarmResult, stop: SignalFlag)
     return code
 
 
-def print_report(args, report: RunReport, extra: str, stop: SignalFlag) -> int:
+def print_report(args, report: RunReport, extra: str, stop: SignalFlag, config: RunConfig) -> int:
     result = outcome(report)
     world = report.world or {}
     if report.signal is not None:
@@ -74,13 +74,16 @@ def print_report(args, report: RunReport, extra: str, stop: SignalFlag) -> int:
     if report.restarts:
         say(f"restarted: {', '.join(f'{n} {c}x' for n, c in sorted(report.restarts.items()))}")
     if result.status == 0 and not args.no_eval:
-        evaluate(args, Path(report.log), stop)
+        written = evaluate(args, Path(report.log), stop, report_lines.hindrances(config))
         if stop.signal is not None:
             return signal_status(stop.signal)
+        if not written:
+            return 1
     return result.status
 
 
-def evaluate(args, path: Path, stop: SignalFlag) -> None:
+def evaluate(args, path: Path, stop: SignalFlag, hindered_by: tuple[str, ...] = ()) -> bool:
+    """Print d(s) and its note; False where the --plot figure could not be written."""
     from deploy.evaluation import EvaluationSkipped, quick_scores  # numba: only when asked
 
     try:
@@ -92,13 +95,17 @@ def evaluate(args, path: Path, stop: SignalFlag) -> None:
         )
     except EvaluationSkipped as exc:
         say(str(exc))
-        return
+        return True
+    except OSError as exc:  # the figure: a full disk, a folder removed meanwhile
+        say(f"failed: --plot {args.plot}: not written ({exc.strerror}); the log is complete")
+        return False
     say(report_lines.d_line(scores))
     if args.plot is not None:
         say(f"d(s) figure: {args.plot}")
-    note = report_lines.convergence_note(scores)
+    note = report_lines.convergence_note(scores, hindered_by)
     if note:
         say(note)
+    return True
 
 
 def world_summary(events) -> dict | None:
@@ -142,4 +149,4 @@ def report_inproc(args, config: RunConfig, out: Path, summary, stop: SignalFlag)
     seconds = world.get("run_seconds") if world else None
     if summary is not None and isinstance(seconds, (int, float)) and seconds > 0:
         extra = f", {summary.agent_steps / seconds:,.0f} agent-steps/s"
-    return print_report(args, report, extra, stop)
+    return print_report(args, report, extra, stop, config)

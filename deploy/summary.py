@@ -13,6 +13,9 @@ from collections.abc import Mapping
 from dataclasses import dataclass, field
 from typing import Any
 
+from bus.links import LinkTable
+from bus.runconfig import RunConfig
+
 FORMED = 0.05  # d below 5 % of the formed shape's size: the rovers trace the shape
 STILL_FALLING = 0.10  # d fell by more than 10 % in the last period: more steps would help
 PAPER_FAST_ALPHA = 0.1  # the paper's faster gain (SPEC section 6, case 4)
@@ -268,25 +271,44 @@ def d_line(scores: Scores) -> str:
     )
 
 
-def convergence_note(scores: Scores) -> str | None:
+def hindrances(config: RunConfig) -> tuple[str, ...]:
+    """What in ``config`` can keep a formation from forming whatever the gain and the
+    number of steps: dropped or delayed messages, a limited sensing range."""
+    found = []
+    if config.links is not None:
+        links = LinkTable.from_wire(config.links)
+        if any(p.dropout > 0 for p in (*links.down, *links.up)):
+            found.append("dropout")
+        if any(p.latency > 0 or p.jitter > 0 for p in (*links.down, *links.up)):
+            found.append("latency")
+    if config.max_range is not None:
+        found.append(f"--max-range {config.max_range:g}")
+    return tuple(found)
+
+
+def convergence_note(scores: Scores, hindered_by: tuple[str, ...] = ()) -> str | None:
     """One line where the formation has not formed, or is still forming, with the setting
     that would help; None where it has formed.
 
     Formed means d under FORMED (5 %) of the formed shape's size (the shape's bounding-box
     diagonal enlarged 1/eta times, which the fitted scale e matches within 5 % in formed
     runs): the formed runs of SPEC section 6 end at 1-4 %, the paper's N = 30,
-    alpha = 0.01 case at 18 % after 1000 steps.
+    alpha = 0.01 case at 18 % after 1000 steps. Where ``hindered_by`` (``hindrances``)
+    names what may be the cause, no faster gain or longer run is suggested.
     """
     last = scores.periods[-1][1]
     share = last / scores.extent if scores.extent > 0 else float("inf")
     more = f"--steps {max(scores.steps * 5, 5 * scores.period_steps)}"
     if share > FORMED:
-        hint = (
-            f"--alpha {PAPER_FAST_ALPHA:g} or {more}" if scores.alpha < PAPER_FAST_ALPHA else more
-        )
+        if hindered_by:  # a faster gain or more steps would not undo these
+            hint = f"the run's {' and '.join(hindered_by)} may keep it from forming"
+        elif scores.alpha < PAPER_FAST_ALPHA:
+            hint = f"try --alpha {PAPER_FAST_ALPHA:g} or {more}"
+        else:
+            hint = f"try {more}"
         return (
             f"not formed: d = {last:.2f} is {share:.0%} of the formed shape's size "
-            f"(formed: under {FORMED:.0%}); try {hint}"
+            f"(formed: under {FORMED:.0%}); {hint}"
         )
     if len(scores.periods) >= 3:
         prev = scores.periods[-2][1]

@@ -7,6 +7,7 @@ import threading
 
 import pytest
 
+from bus.links import LinkTable
 from bus.runconfig import RunConfig
 from deploy import run_swarm
 from deploy.runid import MAX_RUN_ID, RunIdError, default_run_id, reserve, reserve_default
@@ -14,6 +15,7 @@ from deploy.summary import (
     RunReport,
     Scores,
     convergence_note,
+    hindrances,
     links_line,
     outcome,
     parse_drop_detail,
@@ -75,6 +77,9 @@ BIG_SHAPE = '{"points": [[0, 0], [1e308, 0], [0, 1e308], [0, 0]]}'
         (["--record", ","], "--record"),
         (["--plot", "d.gif"], "--plot"),
         (["--plot", "d.png", "--no-eval"], "--plot"),
+        (["--plot", "/nonexistent/d.png"], "--plot /nonexistent/d.png: no such folder"),
+        (["--plot", "afile/d.png"], "no such folder"),
+        (["--write-config", "afile/run.json"], "not a writable folder"),
         (["--inproc", "--record", "cmd"], "--record"),
         (["--inproc", "--restart", "agents"], "--restart"),
         (["--inproc", "--endpoint", "tcp/127.0.0.1:7447"], "--endpoint"),
@@ -251,6 +256,24 @@ def test_convergence_notes():
     assert "--alpha" not in convergence_note(scores(141.0, 120.0, 100.0, alpha=0.1))
     assert "still forming" in convergence_note(scores(141.0, 20.0, 15.0))
     assert convergence_note(scores(60.0, 10.8, 10.7)) is None
+
+
+@pytest.mark.parametrize(
+    ("links", "max_range", "cause"),
+    [
+        (LinkTable.from_options(3, dropout=0.5), None, "dropout"),
+        (LinkTable.from_options(3, latency=0.2), None, "latency"),
+        (None, 30.0, "--max-range 30"),
+    ],
+)
+def test_no_alpha_or_steps_hint_where_links_or_range_are_the_cause(links, max_range, cause):
+    config = RunConfig(
+        run_id="t", n_agents=3, links=links and links.to_wire(), max_range=max_range
+    )
+    note = convergence_note(scores(141.0, 120.0, 100.0), hindrances(config))
+    assert note.startswith("not formed") and cause in note, note
+    assert "--alpha" not in note and "--steps" not in note, note
+    assert hindrances(RunConfig(run_id="t", n_agents=3)) == ()
 
 
 def test_the_links_line_names_the_lossy_agents():
