@@ -2,22 +2,30 @@
 
 Exit status: 0 for a complete run with a complete log; 1 for a failed run (a dead
 recorder or world, every agent lost, rovers that never moved, an incomplete log); 2 for a
-bad option (nothing started, nothing written); 130 after SIGINT, 143 after SIGTERM.
+bad option (nothing started, nothing written); 130 after SIGINT, 143 after SIGTERM, 129
+after SIGHUP (a closed terminal).
 """
 
 from __future__ import annotations
 
-import argparse
-import contextlib
 import signal
 import sys
-from pathlib import Path
 
-from bus.cli import OneLineErrors
-from bus.errors import BusError
-from bus.links import LinkTable, parse_per_agent
-from bus.session import check_endpoint
-from deploy.options import (
+from deploy.signals import STOP_SIGNALS, SignalFlag, SignalsSeen
+
+EARLY = SignalFlag()  # a signal while the modules below load (zenoh's take a while)
+if __name__ == "__main__":
+    EARLY.install()
+
+import argparse  # noqa: E402
+import contextlib  # noqa: E402
+from pathlib import Path  # noqa: E402
+
+from bus.cli import OneLineErrors  # noqa: E402
+from bus.errors import BusError  # noqa: E402
+from bus.links import LinkTable, parse_per_agent  # noqa: E402
+from bus.session import check_endpoint  # noqa: E402
+from deploy.options import (  # noqa: E402
     RUNS_DIR,
     add_output_options,
     add_run_options,
@@ -26,13 +34,13 @@ from deploy.options import (
     fail,
     run_config,
 )
-from deploy.report import report_inproc, report_swarm, say
-from deploy.runid import RunIdError, default_run_id, reserve, reserve_default
-from deploy.secure import add_profile_options, check_secure_dir
-from deploy.signals import SignalFlag, SignalsSeen
-from deploy.summary import signal_status
-from deploy.swarm import SwarmOptions, run_swarm
-from recorder.view import LiveView, ViewError, add_view_option, check_view_port
+from deploy.output import threaded_output  # noqa: E402
+from deploy.report import report_inproc, report_swarm, say  # noqa: E402
+from deploy.runid import RunIdError, default_run_id, reserve, reserve_default  # noqa: E402
+from deploy.secure import add_profile_options, check_secure_dir  # noqa: E402
+from deploy.summary import signal_status  # noqa: E402
+from deploy.swarm import SwarmOptions, run_swarm  # noqa: E402
+from recorder.view import LiveView, ViewError, add_view_option, check_view_port  # noqa: E402
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -40,7 +48,7 @@ def build_parser() -> argparse.ArgumentParser:
         prog="run_swarm.py",
         description="Cyclic-pursuit swarm: N agent processes, the world and the recorder on "
         "Zenoh (or, with --inproc, everything in this process). Exit status: 0 done, "
-        "1 failed run, 2 bad option, 130/143 stopped by SIGINT/SIGTERM.",
+        "1 failed run, 2 bad option, 130/143/129 stopped by SIGINT/SIGTERM/SIGHUP.",
     )
     parser.add_argument(
         "--inproc",
@@ -87,8 +95,10 @@ def cannot_move(table: LinkTable, run_seconds: float) -> bool:
 def main(argv: list[str] | None = None) -> int:
     stop = SignalFlag()
     previous = stop.install()  # first of all: a Ctrl-C during start-up is a clean stop too
+    stop.signal = EARLY.signal
     try:
-        return _main(argv, stop)
+        with threaded_output():  # a full pipe or a full disk never blocks the loop
+            return _main(argv, stop)
     finally:
         SignalFlag.restore(previous)
 
@@ -185,7 +195,7 @@ def _inproc(args: argparse.Namespace, config, out: Path, stop: SignalFlag) -> in
         if first:  # once: a second signal must not break the log's finishing
             raise KeyboardInterrupt
 
-    previous = {s: signal.signal(s, interrupt) for s in (signal.SIGINT, signal.SIGTERM)}
+    previous = {s: signal.signal(s, interrupt) for s in STOP_SIGNALS}
     summary = None
     with SignalsSeen() as seen, contextlib.ExitStack() as viewing:  # run_inproc: its own flag
         try:

@@ -6,9 +6,12 @@ import signal
 import socket
 from typing import Any
 
+STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)  # SIGHUP: a closed terminal
+
 
 class SignalFlag:
-    """SIGINT and SIGTERM only set this flag (the first one is kept, later ones counted)."""
+    """SIGINT, SIGTERM and SIGHUP only set this flag (the first one is kept, later ones
+    counted)."""
 
     def __init__(self) -> None:
         self.signal: int | None = None
@@ -21,7 +24,7 @@ class SignalFlag:
 
     def install(self) -> dict[int, Any]:
         """Install the handler; returns the previous handlers for ``restore``."""
-        return {s: signal.signal(s, self.handler) for s in (signal.SIGINT, signal.SIGTERM)}
+        return {s: signal.signal(s, self.handler) for s in STOP_SIGNALS}
 
     @staticmethod
     def restore(previous: dict[int, Any]) -> None:

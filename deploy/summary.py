@@ -48,7 +48,7 @@ class RunReport:
 
 
 def signal_status(signum: int) -> int:
-    """The shell's exit status for a stop by ``signum``: 130 for SIGINT, 143 for SIGTERM."""
+    """The shell's exit status for a stop by ``signum``: 130 SIGINT, 143 SIGTERM, 129 SIGHUP."""
     return 128 + int(signum)
 
 

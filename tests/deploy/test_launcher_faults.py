@@ -1,0 +1,107 @@
+"""The launcher against faults around it, with real processes on loopback: its stdout
+(closed, a full pipe, a full disk), SIGHUP, a busy endpoint, a frozen recorder, a node of
+another run, a full disk for the log, bad certificates. Each checks the exit status and
+the line that names the cause."""
+
+import fcntl
+import os
+import signal
+import socket
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+from conftest import launcher_exited, left_behind, logs_dir, read_pids, wait_for, wait_for_processes
+
+from bus import keys
+from bus.messages import Event
+from recorder.log import read_log
+
+pytestmark = pytest.mark.processes
+
+RUN_SWARM = Path(__file__).resolve().parents[2] / "deploy" / "run_swarm.py"
+STOP_SECONDS = 15.0  # as test_launcher_processes: a stop on 2 loaded cores
+
+
+def launch(tmp_path, *args, stdout=subprocess.PIPE, shell_redirect=""):
+    """run_swarm.py --out tmp/run.mcap ARGS; ``shell_redirect`` (e.g. ``>&-``) goes through sh."""
+    out = tmp_path / "run.mcap"
+    argv = [sys.executable, str(RUN_SWARM), "--out", str(out), "--no-progress", *args]
+    if shell_redirect:
+        argv = ["sh", "-c", 'exec "$@" ' + shell_redirect, "sh", *argv]
+    process = subprocess.Popen(argv, stdout=stdout, stderr=subprocess.PIPE, text=True, cwd=tmp_path)
+    return process, out
+
+
+def running(out, n_agents, launcher):
+    names = ["world", "recorder", *(f"agent-{i}" for i in range(n_agents))]
+    procs = wait_for_processes(logs_dir(out), names, launcher)
+    wait_for(
+        lambda: out.exists() and out.stat().st_size > 4096,
+        "a log",
+        unless=launcher_exited(launcher),
+    )
+    return procs
+
+
+def finish(process, timeout=STOP_SECONDS + 30):
+    try:
+        stdout, stderr = process.communicate(timeout=timeout)
+    finally:
+        if process.poll() is None:
+            process.kill()
+    return process.returncode, stdout or "", stderr or ""
+
+
+def events(out):
+    log = read_log(out)
+    return [Event.decode(m.data).kind for m in log.on(keys.event(log.config.run_id))]
+
+
+def full_pipe():
+    """A pipe whose buffer is full and that nobody reads: (read end, write end)."""
+    r, w = os.pipe()
+    flags = fcntl.fcntl(w, fcntl.F_GETFL)
+    fcntl.fcntl(w, fcntl.F_SETFL, flags | os.O_NONBLOCK)
+    try:
+        while True:
+            os.write(w, b"x" * 65536)
+    except BlockingIOError:
+        pass
+    fcntl.fcntl(w, fcntl.F_SETFL, flags)
+    return r, w
+
+
+# --- 19.7: the launcher's own output and its signals -------------------------------------
+
+
+@pytest.mark.parametrize("stdout", ["full pipe", "closed", "/dev/full"])
+@pytest.mark.parametrize(("sig", "status"), [(signal.SIGTERM, 143), (signal.SIGHUP, 129)])
+def test_a_signal_stops_the_launcher_whatever_its_stdout(tmp_path, stdout, sig, status):
+    if stdout == "full pipe":
+        r, w = full_pipe()
+        process, out = launch(tmp_path, "--agents", "2", "--steps", "1000000", stdout=w)
+        os.close(w)
+    elif stdout == "closed":
+        r = None
+        process, out = launch(tmp_path, "--agents", "2", "--steps", "1000000", stdout=None,
+                              shell_redirect=">&-")  # fmt: skip
+    else:
+        r = None
+        with open(stdout, "w") as full:
+            process, out = launch(tmp_path, "--agents", "2", "--steps", "1000000", stdout=full)
+    try:
+        procs = running(out, 2, process)
+        process.send_signal(sig)
+        start = time.monotonic()
+        code, _, stderr = finish(process)
+        assert time.monotonic() - start < STOP_SECONDS
+    finally:
+        if r is not None:
+            os.close(r)
+    assert code == status, stderr
+    assert "Traceback" not in stderr, stderr
+    assert not left_behind(procs.values())
+    assert not read_log(out).truncated and "run-end" in events(out)
