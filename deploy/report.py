@@ -16,7 +16,7 @@ from deploy import summary as report_lines
 from deploy.logevents import log_events
 from deploy.signals import SignalFlag
 from deploy.summary import RunReport, outcome, signal_status
-from deploy.swarm import SwarmResult, log_is_complete
+from deploy.swarm import SwarmResult, log_is_complete, log_written
 
 
 def say(text: str = "", file=None) -> None:
@@ -33,11 +33,12 @@ def say(text: str = "", file=None) -> None:
 
 def report_swarm(args, config: RunConfig, result: SwarmResult, stop: SignalFlag) -> int:
     """The summary of a swarm run, its exit status."""
-    events = log_events(result.path, config.run_id) if result.path.exists() else []
+    written = log_written(result.path)
+    events = log_events(result.path, config.run_id) if written else []
     report = RunReport(
         n_agents=config.n_agents,
         planned=config.steps,
-        log=str(result.path),
+        log=str(result.path) if written else "",
         world=result.summary or world_summary(events),
         world_status=result.world_status,
         signal=result.signal,
@@ -64,9 +65,11 @@ def print_report(args, report: RunReport, extra: str, stop: SignalFlag, config: 
         steps = world.get("steps")
         at = f" at step {steps}/{report.planned}" if isinstance(steps, int) else ""
         state = "complete" if report.log_complete else "incomplete"
-        say(f"{result.headline}{at}: {report.n_agents} agents; log ({state}): {report.log}")
+        log = f"log ({state}): {report.log}" if report.log else "no log written"
+        say(f"{result.headline}{at}: {report.n_agents} agents; {log}")
         return result.status
-    say(f"{result.headline}: {report_lines.rate_line(report)}{extra}; log: {report.log}")
+    log = f"log: {report.log}" if report.log else "no log written"
+    say(f"{result.headline}: {report_lines.rate_line(report)}{extra}; {log}")
     for line in (report_lines.tick_line(world), report_lines.links_line(world)):
         if line:
             say(line)

@@ -19,6 +19,9 @@ if __name__ == "__main__":
 
 import argparse  # noqa: E402
 import contextlib  # noqa: E402
+import errno  # noqa: E402
+import re  # noqa: E402
+import socket  # noqa: E402
 from pathlib import Path  # noqa: E402
 
 from bus.cli import OneLineErrors  # noqa: E402
@@ -81,6 +84,26 @@ def link_table(parser: argparse.ArgumentParser, args: argparse.Namespace) -> Lin
     return table
 
 
+def port_in_use(endpoint: str) -> str | None:
+    """Why the world could not listen on a tcp or tls ``endpoint`` now ("address in use"),
+    tried with a socket bound and closed at once; None if it could (or is not tcp/tls)."""
+    proto, _, rest = endpoint.partition("/")
+    host, _, port = re.split(r"[?#]", rest, maxsplit=1)[0].rpartition(":")
+    if proto not in ("tcp", "tls") or not port.isdigit() or int(port) == 0:
+        return None
+    host = host.strip("[]")
+    family = socket.AF_INET6 if ":" in host else socket.AF_INET
+    with socket.socket(family, socket.SOCK_STREAM) as probe:
+        probe.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)  # as Zenoh's listener
+        try:
+            probe.bind((host, int(port)))
+        except OSError as exc:
+            if exc.errno == errno.EADDRINUSE:
+                return "address in use"
+            return None  # a name to resolve, an address not here: Zenoh's to report
+    return None
+
+
 def cannot_move(table: LinkTable, run_seconds: float) -> bool:
     """No rover can ever get a command: every agent's readings or commands are all
     dropped, or the round trip is longer than the run."""
@@ -112,6 +135,9 @@ def _main(argv: list[str] | None, stop: SignalFlag) -> int:
             check_endpoint(args.endpoint, listening=True)
         except BusError as exc:
             fail(parser, f"--endpoint: {exc}")
+        busy = port_in_use(args.endpoint)
+        if busy:
+            fail(parser, f"--endpoint {args.endpoint}: {busy} (another world or program there)")
     if args.profile == "secure" and args.inproc:
         fail(parser, "--profile secure: --inproc has no bus to secure")
     if args.robots and args.inproc:

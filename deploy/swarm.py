@@ -17,6 +17,7 @@ import importlib.util
 import json
 import os
 import queue
+import re
 import signal
 import subprocess
 import sys
@@ -91,6 +92,44 @@ def log_is_complete(path: Path) -> bool:
             return f.read() == MCAP_MAGIC
     except OSError:
         return False
+
+
+def log_written(path: Path) -> bool:
+    """The recorder has written something to ``path`` (else the launcher names no log)."""
+    try:
+        return path.stat().st_size > 0
+    except OSError:
+        return False
+
+
+LOG_PREFIX = re.compile(r"^\d\d:\d\d:\d\d [\w-]+: ")  # bus.shell.log's "12:00:00 world: "
+TAIL_BYTES = 4096
+
+
+def last_line(path: Path) -> str | None:
+    """The last line of a node's output file, without its time and name; None if none."""
+    try:
+        with open(path, "rb") as f:
+            f.seek(max(0, f.seek(0, os.SEEK_END) - TAIL_BYTES))
+            lines = f.read().decode("utf-8", "replace").splitlines()
+    except OSError:
+        return None
+    for line in reversed(lines):
+        if line.strip() and not line.startswith("---"):
+            return LOG_PREFIX.sub("", line.strip())
+    return None
+
+
+def why_it_died(name: str, path: Path) -> str:
+    """``: <its last line>`` for a failure line, a busy port said as such; "" if none."""
+    line = last_line(path)
+    if line is None:
+        return ""
+    if "Address already in use" in line:
+        listen = re.search(r"listen (\S+?)\)", line)
+        where = listen.group(1) if listen else "its endpoint"
+        return f": cannot listen on {where}: address in use (another world or program there)"
+    return f": {line[:300]}"
 
 
 class LineReader:
@@ -345,14 +384,20 @@ class Run:
                 continue
             self.dead.add(name)
             log = self.swarm.logs / f"{name}.log"
+            why = why_it_died(name, log)
+            if not self.ready:
+                return f"{name} died ({how}) before the run started{why} (see {log})"
             if name == "recorder":
+                ends = (
+                    f"the log ends there ({self.swarm.out})"
+                    if log_written(self.swarm.out)
+                    else "no log was written"
+                )
                 return (
-                    f"the recorder died ({how}) at step {self.k}; the log ends there "
+                    f"the recorder died ({how}) at step {self.k}{why}; {ends} "
                     f"(see {log}; --restart recorder restarts it)"
                 )
-            if not self.ready:
-                return f"{name} died ({how}) before the run started (see {log})"
-            self.note(f"{name} died ({how}) at step {self.k}; the others run on (see {log})")
+            self.note(f"{name} died ({how}) at step {self.k}{why}; the others run on (see {log})")
         return None
 
     def loop(self, reader: LineReader) -> bool:
@@ -443,6 +488,11 @@ def run_swarm(
             SignalFlag.restore(previous)
     for name, code in swarm.died_unasked().items():
         result.died.setdefault(name, code)
+    world = result.world_status
+    if world not in (0, None) and result.summary is None and result.failure is None:
+        why = why_it_died("world", swarm.logs / "world.log")
+        if why and stop.signal is None:
+            result.failure = f"the world died ({describe_exit(world)}){why}"
     result.signal = stop.signal
     result.interrupted = stop.signal is not None
     seconds = (result.summary or {}).get("run_seconds")

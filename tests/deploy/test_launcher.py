@@ -22,6 +22,7 @@ from deploy.summary import (
     rejected_line,
     tick_line,
 )
+from deploy.swarm import why_it_died
 from recorder.log import read_log
 
 
@@ -299,3 +300,18 @@ def test_drop_counts_and_lines():
     assert "19.90 Hz achieved" in tick_line({"ticks": ticks}) and "2 overruns" in tick_line(
         {"ticks": ticks}
     )
+
+
+def test_a_dead_node_is_named_with_its_last_line(tmp_path):
+    log = tmp_path / "world.log"
+    log.write_text(
+        "01:03:12 world: cannot open a zenoh session (peer, listen tcp/127.0.0.1:59607): Can "
+        "not create a new TCP listener bound to tcp/127.0.0.1:59607#so_rcvbuf=4194304: "
+        "[127.0.0.1:59607: Address already in use (os error 98)]\n"
+    )
+    assert why_it_died("world", log) == (
+        ": cannot listen on tcp/127.0.0.1:59607: address in use (another world or program there)"
+    )
+    log.write_text("01:00:00 agent-2: refused: another run's configuration (alpha)\n--- x ---\n")
+    assert why_it_died("agent-2", log) == ": refused: another run's configuration (alpha)"
+    assert why_it_died("world", tmp_path / "none.log") == ""

@@ -105,3 +105,47 @@ def test_a_signal_stops_the_launcher_whatever_its_stdout(tmp_path, stdout, sig, 
     assert "Traceback" not in stderr, stderr
     assert not left_behind(procs.values())
     assert not read_log(out).truncated and "run-end" in events(out)
+
+
+# --- 23.7: no log named that does not exist ----------------------------------------------
+
+
+def frozen_recorder(out, launcher):
+    """The recorder, stopped (SIGSTOP) as soon as it is started, before it writes a log."""
+    pid = wait_for(lambda: read_pids(logs_dir(out)).get("recorder"), "the recorder started",
+                   interval=0.002, unless=launcher_exited(launcher))  # fmt: skip
+    os.kill(pid, signal.SIGSTOP)
+    return pid
+
+
+@pytest.mark.parametrize("how", ["ctrl-c", "recorder killed"])
+def test_no_log_is_named_where_none_was_written(tmp_path, how):
+    process, out = launch(tmp_path, "--agents", "2", "--steps", "1000000")
+    recorder = frozen_recorder(out, process)
+    time.sleep(0.5)
+    if how == "ctrl-c":
+        process.send_signal(signal.SIGINT)
+    else:
+        os.kill(recorder, signal.SIGKILL)
+    code, stdout, stderr = finish(process)
+    assert code == (130 if how == "ctrl-c" else 1), (stdout, stderr)
+    assert not out.exists()
+    assert str(out) not in stdout and "no log written" in stdout, stdout
+    if how != "ctrl-c":
+        assert stdout.startswith("failed: recorder died (killed by SIGKILL) before the run"), stdout
+    assert "Traceback" not in stderr, stderr
+
+
+# --- 23.8: a busy port said as such ------------------------------------------------------
+
+
+def test_a_busy_endpoint_is_said_before_anything_starts(tmp_path):
+    with socket.socket() as busy:
+        busy.bind(("127.0.0.1", 0))
+        busy.listen()
+        endpoint = f"tcp/127.0.0.1:{busy.getsockname()[1]}"
+        process, out = launch(tmp_path, "--agents", "2", "--endpoint", endpoint)
+        code, stdout, stderr = finish(process)
+    assert code == 2, (stdout, stderr)
+    assert f"--endpoint {endpoint}: address in use" in stderr and len(stderr.splitlines()) == 1
+    assert not logs_dir(out).exists()
