@@ -16,7 +16,7 @@ from deploy import summary as report_lines
 from deploy.logevents import log_events
 from deploy.signals import SignalFlag
 from deploy.summary import RunReport, outcome, signal_status
-from deploy.swarm import SwarmResult, log_is_complete
+from deploy.swarm import SwarmResult, log_is_complete, log_written
 
 
 def say(text: str = "", file=None) -> None:
@@ -33,11 +33,12 @@ def say(text: str = "", file=None) -> None:
 
 def report_swarm(args, config: RunConfig, result: SwarmResult, stop: SignalFlag) -> int:
     """The summary of a swarm run, its exit status."""
-    events = log_events(result.path, config.run_id) if result.path.exists() else []
+    written = log_written(result.path)
+    events = log_events(result.path, config.run_id) if written else []
     report = RunReport(
         n_agents=config.n_agents,
         planned=config.steps,
-        log=str(result.path),
+        log=str(result.path) if written else "",
         world=result.summary or world_summary(events),
         world_status=result.world_status,
         signal=result.signal,
@@ -48,7 +49,7 @@ def report_swarm(args, config: RunConfig, result: SwarmResult, stop: SignalFlag)
         restarts=result.restarts,
         drops=drops(events),
     )
-    code = print_report(args, report, "", stop)
+    code = print_report(args, report, "", stop, config)
     if result.died and report.signal is None:
         died = {n: report_lines.describe_exit(c) for n, c in result.died.items()}
         say(f"processes that died: {died}; their output is in {result.logs}", file=sys.stderr)
@@ -57,16 +58,18 @@ def report_swarm(args, config: RunConfig, result: SwarmResult, stop: SignalFlag)
     return code
 
 
-def print_report(args, report: RunReport, extra: str, stop: SignalFlag) -> int:
+def print_report(args, report: RunReport, extra: str, stop: SignalFlag, config: RunConfig) -> int:
     result = outcome(report)
     world = report.world or {}
     if report.signal is not None:
         steps = world.get("steps")
         at = f" at step {steps}/{report.planned}" if isinstance(steps, int) else ""
         state = "complete" if report.log_complete else "incomplete"
-        say(f"{result.headline}{at}: {report.n_agents} agents; log ({state}): {report.log}")
+        log = f"log ({state}): {report.log}" if report.log else "no log written"
+        say(f"{result.headline}{at}: {report.n_agents} agents; {log}")
         return result.status
-    say(f"{result.headline}: {report_lines.rate_line(report)}{extra}; log: {report.log}")
+    log = f"log: {report.log}" if report.log else "no log written"
+    say(f"{result.headline}: {report_lines.rate_line(report)}{extra}; {log}")
     for line in (report_lines.tick_line(world), report_lines.links_line(world)):
         if line:
             say(line)
@@ -74,13 +77,16 @@ def print_report(args, report: RunReport, extra: str, stop: SignalFlag) -> int:
     if report.restarts:
         say(f"restarted: {', '.join(f'{n} {c}x' for n, c in sorted(report.restarts.items()))}")
     if result.status == 0 and not args.no_eval:
-        evaluate(args, Path(report.log), stop)
+        written = evaluate(args, Path(report.log), stop, report_lines.hindrances(config))
         if stop.signal is not None:
             return signal_status(stop.signal)
+        if not written:
+            return 1
     return result.status
 
 
-def evaluate(args, path: Path, stop: SignalFlag) -> None:
+def evaluate(args, path: Path, stop: SignalFlag, hindered_by: tuple[str, ...] = ()) -> bool:
+    """Print d(s) and its note; False where the --plot figure could not be written."""
     from deploy.evaluation import EvaluationSkipped, quick_scores  # numba: only when asked
 
     try:
@@ -92,13 +98,17 @@ def evaluate(args, path: Path, stop: SignalFlag) -> None:
         )
     except EvaluationSkipped as exc:
         say(str(exc))
-        return
+        return True
+    except OSError as exc:  # the figure: a full disk, a folder removed meanwhile
+        say(f"failed: --plot {args.plot}: not written ({exc.strerror}); the log is complete")
+        return False
     say(report_lines.d_line(scores))
     if args.plot is not None:
         say(f"d(s) figure: {args.plot}")
-    note = report_lines.convergence_note(scores)
+    note = report_lines.convergence_note(scores, hindered_by)
     if note:
         say(note)
+    return True
 
 
 def world_summary(events) -> dict | None:
@@ -142,4 +152,4 @@ def report_inproc(args, config: RunConfig, out: Path, summary, stop: SignalFlag)
     seconds = world.get("run_seconds") if world else None
     if summary is not None and isinstance(seconds, (int, float)) and seconds > 0:
         extra = f", {summary.agent_steps / seconds:,.0f} agent-steps/s"
-    return print_report(args, report, extra, stop)
+    return print_report(args, report, extra, stop, config)

@@ -8,18 +8,21 @@ import threading
 import pytest
 
 from agents.runconfig import RunConfig
+from bus.links import LinkTable
 from deploy import run_swarm
 from deploy.runid import MAX_RUN_ID, RunIdError, default_run_id, reserve, reserve_default
 from deploy.summary import (
     RunReport,
     Scores,
     convergence_note,
+    hindrances,
     links_line,
     outcome,
     parse_drop_detail,
     rejected_line,
     tick_line,
 )
+from deploy.swarm import why_it_died
 from recorder.log import read_log
 
 
@@ -75,6 +78,9 @@ BIG_SHAPE = '{"points": [[0, 0], [1e308, 0], [0, 1e308], [0, 0]]}'
         (["--record", ","], "--record"),
         (["--plot", "d.gif"], "--plot"),
         (["--plot", "d.png", "--no-eval"], "--plot"),
+        (["--plot", "/nonexistent/d.png"], "--plot /nonexistent/d.png: no such folder"),
+        (["--plot", "afile/d.png"], "no such folder"),
+        (["--write-config", "afile/run.json"], "not a writable folder"),
         (["--inproc", "--record", "cmd"], "--record"),
         (["--inproc", "--restart", "agents"], "--restart"),
         (["--inproc", "--endpoint", "tcp/127.0.0.1:7447"], "--endpoint"),
@@ -253,6 +259,24 @@ def test_convergence_notes():
     assert convergence_note(scores(60.0, 10.8, 10.7)) is None
 
 
+@pytest.mark.parametrize(
+    ("links", "max_range", "cause"),
+    [
+        (LinkTable.from_options(3, dropout=0.5), None, "dropout"),
+        (LinkTable.from_options(3, latency=0.2), None, "latency"),
+        (None, 30.0, "--max-range 30"),
+    ],
+)
+def test_no_alpha_or_steps_hint_where_links_or_range_are_the_cause(links, max_range, cause):
+    config = RunConfig(
+        run_id="t", n_agents=3, links=links and links.to_wire(), max_range=max_range
+    )
+    note = convergence_note(scores(141.0, 120.0, 100.0), hindrances(config))
+    assert note.startswith("not formed") and cause in note, note
+    assert "--alpha" not in note and "--steps" not in note, note
+    assert hindrances(RunConfig(run_id="t", n_agents=3)) == ()
+
+
 def test_the_links_line_names_the_lossy_agents():
     per = {
         str(i): {"down": {"dropped": d}, "up": {"dropped": u}}
@@ -276,3 +300,18 @@ def test_drop_counts_and_lines():
     assert "19.90 Hz achieved" in tick_line({"ticks": ticks}) and "2 overruns" in tick_line(
         {"ticks": ticks}
     )
+
+
+def test_a_dead_node_is_named_with_its_last_line(tmp_path):
+    log = tmp_path / "world.log"
+    log.write_text(
+        "01:03:12 world: cannot open a zenoh session (peer, listen tcp/127.0.0.1:59607): Can "
+        "not create a new TCP listener bound to tcp/127.0.0.1:59607#so_rcvbuf=4194304: "
+        "[127.0.0.1:59607: Address already in use (os error 98)]\n"
+    )
+    assert why_it_died("world", log) == (
+        ": cannot listen on tcp/127.0.0.1:59607: address in use (another world or program there)"
+    )
+    log.write_text("01:00:00 agent-2: refused: another run's configuration (alpha)\n--- x ---\n")
+    assert why_it_died("agent-2", log) == ": refused: another run's configuration (alpha)"
+    assert why_it_died("world", tmp_path / "none.log") == ""
