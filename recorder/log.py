@@ -72,6 +72,7 @@ class LogWriter:
             self._writer.start(profile="", library=LIBRARY)
             config_json = json.dumps(config.to_wire(), sort_keys=True)
             self._writer.add_metadata("run", {"config": config_json})
+            self._writer.flush()  # a readable run log from here on, even if killed at once
             self._channels: dict[str, int] = {}
             self._sequence: dict[int, int] = {}
             self._views = views

@@ -44,6 +44,7 @@ NAME = "recorder"
 CHANNEL_STEPS = 64
 IDLE_SLEEP = 0.001
 HOUSEKEEPING_EVERY = 64  # messages between looks at the clock, the world's token, signals
+REPORT_EVERY = 0.25  # seconds: the flushed report again (one the world missed is not lost)
 
 
 def channel_capacity(n_agents: int) -> int:
@@ -141,9 +142,9 @@ def _record(
         reliability=zenoh.Reliability.RELIABLE,
         allowed_destination=zenoh.Locality.REMOTE,
     )
-    reported = recorder.flushed
-    flushed_pub.put(Flushed(reported).encode())  # the world keeps its lead from here
-    started = time.monotonic()
+    reported = recorder.flushed  # the log's header is on disk (recorder.log), and what it copied
+    flushed_pub.put(Flushed(reported).encode())
+    started = reported_at = time.monotonic()
     world_seen = False
     status, why = 0, "stopped"
 
@@ -182,8 +183,8 @@ def _record(
                 why = "the world's token is gone"
                 break
             recorder.poll(now)
-            if recorder.flushed != reported:
-                reported = recorder.flushed
+            if recorder.flushed != reported or now - reported_at > REPORT_EVERY:
+                reported, reported_at = recorder.flushed, now
                 flushed_pub.put(Flushed(reported).encode())
             if stop.is_set():
                 why = f"stopped by signal {stop.signal}"

@@ -7,8 +7,9 @@ published. Each step is written in the order: world/run, events before the state
 state, per agent its readings, commands and telemetry, the world's events, the agents'
 events, quarantine, once it is complete: ``hold`` seconds after a later state came (or
 ``max_hold`` after its first message, where no state comes: a stalled world, or one
-that publishes none). The log is flushed every ``flush_steps`` steps, so the chunks,
-and the file, depend only on what was published.
+that publishes none). The log is flushed as soon as step 0 is written, then after each
+block of ``flush_steps`` steps (steps 1 .. flush_steps - 1, then flush_steps ..
+2 flush_steps - 1, ...), so the chunks, and the file, depend only on what was published.
 """
 
 from __future__ import annotations
@@ -65,7 +66,8 @@ class StepOrder:
         self.current = start_step  # the newest state's step
         self.steps: dict[int, list[_Entry]] = {}
         self.written = -1  # the newest step written
-        self.block = -1  # flush block (step // flush_steps) of the newest step written
+        self.block = -1  # flush block (self._block) of the newest step written
+        self.block_flushed = True  # the newest step written is on file
         self.arrivals: collections.deque[tuple[int, float]] = collections.deque()
         self.opened: collections.deque[tuple[int, float]] = collections.deque()  # (step, when)
         self.confirmed = -1  # steps below this are complete
@@ -155,17 +157,24 @@ class StepOrder:
         """Write every step held."""
         self._write_steps(None)
 
+    def _block(self, step: int) -> int:
+        """Step 0 is a flush block of its own (on file at once), then ``flush_steps`` a block."""
+        return 0 if step <= 0 else 1 + step // self.flush_steps
+
     def _write_steps(self, below: int | None) -> None:
         for step in sorted(s for s in self.steps if below is None or s < below):
-            block = step // self.flush_steps
+            block = self._block(step)
             if block != self.block:
-                if self.block >= 0:
-                    self.flush()  # chunk boundaries at whole blocks of steps
+                if not self.block_flushed:
+                    self.flush()  # a block whose last step never came: it ends here
                 self.block = block
             t = step_ns(step, self.dt)
             for entry in sorted(self.steps.pop(step), key=lambda e: e.order):
                 self.write(entry.topic, t, entry.payload)
             self.written = max(self.written, step)
+            self.block_flushed = self._block(step + 1) != block
+            if self.block_flushed:  # the block's last step: on file before the next comes
+                self.flush()
         self._forget()
 
     def _forget(self) -> None:

@@ -346,7 +346,9 @@ class WorldNode:
             while not self.stop.is_set():
                 agents_in = len(inbox.present) == self.config.n_agents
                 robots_in = not self.poses.missing(self.robots)
-                if agents_in and robots_in and (inbox.recorder or not self.cfg.wait_for_recorder):
+                # the recorder's first report: its log's header is on disk
+                recorder_in = inbox.recorder and inbox.flush_reports
+                if agents_in and robots_in and (recorder_in or not self.cfg.wait_for_recorder):
                     inbox.back.clear()
                     return True
                 left = deadline - time.monotonic()
@@ -508,16 +510,16 @@ class WorldNode:
 
     def keep_recorder_lead(self, k: int) -> bool:
         """Lockstep: wait before step k while it would be more than ``recorder_lead`` steps
-        ahead of what the recorder has flushed (or of the step at which it came), so that a
-        killed recorder loses at most that many steps. False if a stop came."""
+        ahead of what the recorder has flushed (or of the step before it came, -1 at the
+        start), so that a killed recorder loses at most that many steps. False if a stop
+        came; the caller holds for a recorder that went meanwhile."""
         inbox, lead = self.inbox, self.cfg.recorder_lead
         with inbox.changed:
             if inbox.recorder_new:
                 inbox.recorder_new, inbox.recorder_base = False, k
             while (
                 inbox.recorder
-                and inbox.flush_reports
-                and k - max(inbox.flushed, inbox.recorder_base) > lead
+                and k - max(inbox.flushed, inbox.recorder_base - 1) > lead
                 and not self.stop.is_set()
             ):
                 inbox.changed.wait(PAUSE_POLL)
@@ -532,16 +534,18 @@ class WorldNode:
         for k in range(self.config.steps):
             if self.stop.is_set():
                 return
-            if not inbox.recorder and self.cfg.wait_for_recorder:
-                if not self.hold_for_recorder(k):
-                    return
-                self.publish_state(k)  # what the returning recorder missed
-                step_end = time.monotonic()
-            if self.cfg.wait_for_recorder:
+            while self.cfg.wait_for_recorder:  # again if the recorder went while waited for
+                if not inbox.recorder:
+                    if not self.hold_for_recorder(k):
+                        return
+                    self.publish_state(k)  # what the returning recorder missed
+                    step_end = time.monotonic()
                 waited = time.monotonic()
                 if not self.keep_recorder_lead(k):
                     return
                 step_end += time.monotonic() - waited  # a wait for the disk is no stall
+                if inbox.recorder:
+                    break
             self.look_at_agents(k)
             if not self.pace(k):
                 return

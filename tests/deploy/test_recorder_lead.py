@@ -1,5 +1,6 @@
 """A killed recorder loses at most the world's recorder lead: in lockstep the world does
-not run more than 500 steps ahead of what the recorder has flushed to disk."""
+not run more than 500 steps ahead of what the recorder has flushed to disk, from step 0
+on, and the log is readable however early the recorder is killed."""
 
 import json
 import os
@@ -13,6 +14,7 @@ from conftest import StateWatch, launcher_exited, left_behind, logs_dir, wait_fo
 
 from bus.session import free_tcp_port
 from recorder.log import read_log
+from recorder.recover import recover
 
 pytestmark = pytest.mark.processes
 
@@ -25,7 +27,7 @@ def world_summary(logs: Path) -> dict:
     return json.loads(next(x for x in lines if x.startswith("summary "))[len("summary ") :])
 
 
-@pytest.mark.parametrize("at", [300, 3000])
+@pytest.mark.parametrize("at", [1, 300, 3000])
 def test_a_killed_recorder_loses_at_most_the_lead(tmp_path, at):
     out, port = tmp_path / "lead.mcap", free_tcp_port()
     launcher = subprocess.Popen(
@@ -47,7 +49,11 @@ def test_a_killed_recorder_loses_at_most_the_lead(tmp_path, at):
     assert launcher.returncode == 1 and "recorder" in stderr, stderr
     assert not left_behind(procs.values())
     world_steps = world_summary(logs_dir(out))["steps"]
-    log = read_log(out)
-    assert log.truncated
-    last = log.states()[-1].k
-    assert world_steps - last <= LEAD + 1, (world_steps, last)
+    log = read_log(out)  # never an empty file: the header and the run are on disk first
+    assert log.truncated and log.config.run_id == "lead"
+    states = log.states()
+    last = states[-1].k if states else -1
+    # steps 0 .. world_steps - 1 ran; those after the last on disk are lost: at most LEAD
+    assert (world_steps - 1) - last <= LEAD, (world_steps, last)
+    recover(out, tmp_path / "fixed.mcap")  # a complete log of what is on disk
+    assert read_log(tmp_path / "fixed.mcap").states() == states

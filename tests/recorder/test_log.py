@@ -87,6 +87,16 @@ def test_a_killed_writer_leaves_a_log_readable_to_its_last_flush(tmp_path):
     assert not read_log(path).truncated
 
 
+def test_a_log_is_readable_from_the_moment_its_writer_is_made(tmp_path):
+    """A writer killed before its first flush leaves its header and run on file."""
+    path = tmp_path / "early.mcap"
+    cfg = RunConfig(run_id="early", n_agents=3)
+    with LogWriter(path, cfg) as writer:
+        writer.write(keys.event("early"), 0, b"\x80")  # in the chunk in progress: not on file
+        log = read_log(path)  # read while the writer is still open, as after a kill
+        assert log.truncated and log.config == cfg and log.messages == []
+
+
 def test_not_a_log(tmp_path):
     junk = tmp_path / "junk.mcap"
     junk.write_bytes(b"hello, world" * 10)

@@ -304,7 +304,10 @@ def test_a_finished_log_is_indexed(tmp_path):
     with open(path, "rb") as f:
         summary = make_reader(f).get_summary()
     assert summary.statistics.message_count == len(read_log(path).messages)
-    assert summary.statistics.chunk_count == 2  # steps 0-7, 8-12: flushed at whole blocks
+    # step 0 at once, then whole blocks of 8: steps 0, 1-7, 8-12
+    assert summary.statistics.chunk_count == 3
+    ends = sorted(c.message_end_time for c in summary.chunk_indexes)
+    assert ends == [step_ns(0, cfg.dt), step_ns(7, cfg.dt), step_ns(12, cfg.dt)]
 
 
 _values = st.recursive(
