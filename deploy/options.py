@@ -271,6 +271,14 @@ def add_swarm_options(parser: argparse.ArgumentParser) -> None:
         help="where the world listens (default tcp/127.0.0.1:<free port>)",
     )
     swarm.add_argument(
+        "--recorder-timeout",
+        type=float,
+        default=10.0,
+        metavar="S",
+        help="seconds the world waits for a lost recorder, or for one whose log stopped "
+        "reaching the disk, before the run fails (default 10)",
+    )
+    swarm.add_argument(
         "--ready-timeout",
         type=float,
         default=None,
@@ -370,6 +378,7 @@ def check_options(parser: argparse.ArgumentParser, args: argparse.Namespace) -> 
     if args.ready_timeout is None:
         args.ready_timeout = max(READY_FLOOR, READY_PER_AGENT * args.agents)
     _check_number(parser, "ready-timeout", args.ready_timeout, 0.0, MAX_SECONDS)
+    _check_number(parser, "recorder-timeout", args.recorder_timeout, 0.0, MAX_SECONDS)
     if not (MIN_RATE <= args.rate < MAX_RATE):
         fail(parser, f"--rate must lie in [{MIN_RATE:g}, {MAX_RATE:g}) Hz, got {args.rate}")
     if args.inproc:

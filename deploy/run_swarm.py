@@ -198,6 +198,7 @@ def _main(argv: list[str] | None, stop: SignalFlag) -> int:
         SwarmOptions(
             endpoint=args.endpoint,
             ready_timeout=args.ready_timeout,
+            recorder_timeout=args.recorder_timeout,
             progress=not args.no_progress,
             restart=args.restart,
             record=args.record,

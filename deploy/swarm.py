@@ -48,6 +48,7 @@ MCAP_MAGIC = b"\x89MCAP0\r\n"
 class SwarmOptions:
     endpoint: str | None = None  # where the world listens; default a free loopback port
     ready_timeout: float = 30.0
+    recorder_timeout: float = 10.0  # the world's: a lost or stuck recorder fails the run
     shutdown_timeout: float = 5.0
     progress: bool = True
     restart: frozenset[str] = frozenset()  # "recorder", "agents": restart when they die
@@ -198,6 +199,7 @@ class Swarm:
         cfg = str(self.config_file)
         if name == "world":
             args = ["-m", "world", "--config", cfg, "--listen", self.endpoint]
+            args += ["--recorder-timeout", str(self.options.recorder_timeout)]
             return [*args, "--ready-timeout", str(self.options.ready_timeout)]
         if name == "recorder":
             args = ["-m", "recorder", "--config", cfg, "--connect", self.connect]
@@ -433,6 +435,8 @@ class Run:
         """After the world's end: the others leave by themselves (the recorder finishes its
         log); a signal meanwhile, or the deadline, stops the rest."""
         deadline = time.monotonic() + timeout
+        if (self.result.summary or {}).get("outcome") == "recorder-lost":
+            deadline = time.monotonic()  # a recorder that is there but stuck: no waiting
         while self.swarm.alive() and time.monotonic() < deadline:
             if self.stop.signal is not None:
                 break

@@ -509,19 +509,32 @@ class WorldNode:
     def keep_recorder_lead(self, k: int) -> bool:
         """Lockstep: wait before step k while it would be more than ``recorder_lead`` steps
         ahead of what the recorder has flushed (or of the step at which it came), so that a
-        killed recorder loses at most that many steps. False if a stop came."""
+        killed recorder loses at most that many steps. False if a stop came, or if the
+        recorder's flushed step stood still for ``recorder_timeout`` (a recorder that is
+        there but does not record: the run fails as for a lost one)."""
         inbox, lead = self.inbox, self.cfg.recorder_lead
         with inbox.changed:
             if inbox.recorder_new:
                 inbox.recorder_new, inbox.recorder_base = False, k
+            flushed, deadline = inbox.flushed, time.monotonic() + self.cfg.recorder_timeout
             while (
                 inbox.recorder
                 and inbox.flush_reports
                 and k - max(inbox.flushed, inbox.recorder_base) > lead
                 and not self.stop.is_set()
             ):
+                if inbox.flushed != flushed:
+                    flushed, deadline = inbox.flushed, time.monotonic() + self.cfg.recorder_timeout
+                elif time.monotonic() >= deadline:
+                    break
                 inbox.changed.wait(PAUSE_POLL)
-        return not self.stop.is_set()
+            else:
+                return not self.stop.is_set()
+        self.outcome = "recorder-lost"  # the event outside the lock: a put may wait
+        detail = f"no flush past step {flushed} in {self.cfg.recorder_timeout:g} s"
+        self.event("recorder-lost", k, detail=f"recorder stuck: {detail}")
+        log(NAME, f"step {k}: recorder stuck, {detail}: run failed")
+        return False
 
     # --- the two clocks -----------------------------------------------------------------
 
@@ -790,7 +803,7 @@ def main(cfg: WorldNodeConfig) -> int:
         token = session.liveliness().declare_token(keys.world_token(run))
         try:
             status = node.run()
-            if node.started_at is not None:
+            if node.started_at is not None and node.outcome != "recorder-lost":
                 node.wait_for_recorder_to_finish(timeout=5.0)
         finally:
             token.undeclare()

@@ -149,3 +149,4 @@ def test_a_busy_endpoint_is_said_before_anything_starts(tmp_path):
     assert code == 2, (stdout, stderr)
     assert f"--endpoint {endpoint}: address in use" in stderr and len(stderr.splitlines()) == 1
     assert not logs_dir(out).exists()
+

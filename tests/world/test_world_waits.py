@@ -1,0 +1,32 @@
+"""Every wait of the world node has a deadline (real processes on loopback)."""
+
+import pytest
+from worldproc import WorldProcs
+
+from bus import keys
+from bus.messages import Flushed
+from bus.runconfig import RunConfig
+from bus.session import spoke_config
+from bus.shell import open_when_ready
+
+pytestmark = pytest.mark.processes
+
+
+def test_a_recorder_whose_flushed_step_stands_still_fails_the_run(tmp_path):
+    """A recorder that is there (its token) but never flushes past step -1: the world waits
+    at its recorder lead for --recorder-timeout, then fails the run as for a lost one."""
+    cfg = RunConfig(run_id="stuck", n_agents=2, steps=10**6)
+    p = WorldProcs(tmp_path, cfg, "--recorder-timeout", "2", "--recorder-lead", "10")
+    try:
+        with open_when_ready(spoke_config(p.port), 10.0) as session:
+            token = session.liveliness().declare_token(keys.recorder_token(cfg.run_id))
+            p.start_agents()
+            p.wait_line(lambda line: line == "ready")
+            session.put(keys.recorder_flushed(cfg.run_id), Flushed(k=-1).encode())
+            summary = p.summary(timeout=30.0)
+            token.undeclare()
+        assert p.wait_world() == 3, p.world_err()
+        assert summary["outcome"] == "recorder-lost" and summary["steps"] >= 11, summary
+        assert "recorder stuck, no flush past step -1 in 2 s: run failed" in p.world_err()
+    finally:
+        p.close()
