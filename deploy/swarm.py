@@ -42,6 +42,7 @@ from deploy.summary import describe_exit
 POLL = 0.1  # seconds between looks at the flag, the world's output and the processes
 WORLD_STOP = 3.0  # seconds the world gets to end its run cleanly after SIGTERM
 MCAP_MAGIC = b"\x89MCAP0\r\n"
+READY_GRACE = 10.0  # s beyond --ready-timeout for a world that never says ready or not
 
 
 @dataclass(frozen=True)
@@ -371,6 +372,10 @@ class Run:
         that exits 0 has ended (the world's token went, or the run ended): not a death."""
         if self.swarm.processes["world"].poll() is not None or self.result.summary is not None:
             return None
+        waited = time.monotonic() - self.launched
+        if not self.ready and waited > self.options.ready_timeout + READY_GRACE:
+            log = self.swarm.logs / "world.log"
+            return f"the world did not say ready within {waited:.0f} s (frozen? see {log})"
         for name, process in list(self.swarm.processes.items()):
             code = process.poll()
             if name == "world" or name in self.dead or code in (None, 0):

@@ -150,3 +150,17 @@ def test_a_busy_endpoint_is_said_before_anything_starts(tmp_path):
     assert f"--endpoint {endpoint}: address in use" in stderr and len(stderr.splitlines()) == 1
     assert not logs_dir(out).exists()
 
+
+
+# --- 19.6: the launcher's own wait has a deadline ----------------------------------------
+
+
+def test_a_frozen_world_fails_the_start_after_the_ready_timeout(tmp_path):
+    process, out = launch(tmp_path, "--agents", "2", "--ready-timeout", "1")
+    world = wait_for(lambda: read_pids(logs_dir(out)).get("world"), "the world started",
+                     interval=0.002, unless=launcher_exited(process))  # fmt: skip
+    os.kill(world, signal.SIGSTOP)
+    code, stdout, stderr = finish(process)
+    assert code == 1, (stdout, stderr)
+    assert stdout.startswith("failed: the world did not say ready within 11 s (frozen?"), stdout
+    assert "no log written" in stdout and "Traceback" not in stderr
