@@ -31,7 +31,14 @@ from bus.errors import MessageError
 from bus.messages import Event, Sensor
 from bus.runconfig import RunConfig
 from bus.session import BusConfig
-from bus.shell import DropCounts, fetch_run_config, log, open_when_ready, reliable_publisher
+from bus.shell import (
+    DropCounts,
+    config_difference,
+    fetch_run_config,
+    log,
+    open_when_ready,
+    reliable_publisher,
+)
 from bus.stopflag import StopFlag
 
 
@@ -54,6 +61,7 @@ class AgentNodeConfig:
 # has confirmed the first one answered (the next one in its window), a jump back is
 # followed the same way, so that a forged first reading cannot make the agent deaf.
 STEP_WINDOW = 100
+EXIT_REFUSED = 2  # not this run's agent: another index, or another configuration
 REPORT_EVERY = 1.0  # seconds: agent-drops events at most this often while drops come
 
 
@@ -164,12 +172,15 @@ def main(cfg: AgentNodeConfig) -> int:
         log(name, text)
 
     with open_when_ready(cfg.bus, cfg.wait, stop, on_wait=waiting) as session:
-        run_config = cfg.run_config or fetch_run_config(
-            session, cfg.run, cfg.wait, stop, on_wait=waiting
-        )
+        worlds = fetch_run_config(session, cfg.run, cfg.wait, stop, on_wait=waiting)
+        run_config = cfg.run_config or worlds
+        differs = config_difference(run_config, worlds, "the world's")
+        if differs:  # a changed --config file: not the run the world runs
+            log(name, f"refused: --config is not the world's run configuration: {differs}")
+            return EXIT_REFUSED
         if cfg.agent >= run_config.n_agents:
             log(name, f"no agent {cfg.agent} in a run of {run_config.n_agents}")
-            return 2
+            return EXIT_REFUSED
         controller = create_controller(
             ControllerConfig.from_run(run_config),
             shape_from_spec(run_config.shape),

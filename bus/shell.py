@@ -8,6 +8,7 @@ configuration fetched from the world, and a node's one-line log and error report
 from __future__ import annotations
 
 import collections
+import json
 import sys
 import threading
 import time
@@ -132,6 +133,24 @@ def fetch_run_config(
         flag.wait(STOP_POLL)
     why = f"; refused {len(refused)} replies, the last: {refused[-1]}" if refused else ""
     raise BusError(f"no world answered {key} within {timeout:g} s{why}")
+
+
+def config_difference(ours: RunConfig, theirs: RunConfig, whose: str) -> str | None:
+    """None where two run configurations are the same run, else the fields that differ
+    (the first three, by name) in one phrase: ``alpha 1.5 (the world's 0.01)``."""
+    a, b = (json.loads(json.dumps(c.to_wire(), sort_keys=True)) for c in (ours, theirs))
+    names = sorted(k for k in a.keys() | b.keys() if a.get(k) != b.get(k))
+    if not names:
+        return None
+    return ", ".join(
+        f"{k} {_short(a.get(k, 'default'))} ({whose} {_short(b.get(k, 'default'))})"
+        for k in names[:3]
+    ) + (f" and {len(names) - 3} more" if len(names) > 3 else "")
+
+
+def _short(value: object) -> str:
+    text = json.dumps(value) if not isinstance(value, str) else value
+    return text if len(text) <= 40 else text[:37] + "..."
 
 
 def run_node(name: str, main: Callable[[T], int], config: T) -> int:

@@ -42,6 +42,7 @@ from deploy.summary import describe_exit
 POLL = 0.1  # seconds between looks at the flag, the world's output and the processes
 WORLD_STOP = 3.0  # seconds the world gets to end its run cleanly after SIGTERM
 MCAP_MAGIC = b"\x89MCAP0\r\n"
+REFUSED = 2  # a node's exit status for input it refuses (another run's configuration)
 READY_GRACE = 10.0  # s beyond --ready-timeout for a world that never says ready or not
 
 
@@ -384,7 +385,8 @@ class Run:
             kind = "recorder" if name == "recorder" else "agents"
             done = self.result.restarts.get(name, 0)
             how = describe_exit(code)
-            if kind in self.options.restart and done < self.options.max_restarts:
+            refused = code == REFUSED  # bad input (another run's --config): again refused
+            if kind in self.options.restart and done < self.options.max_restarts and not refused:
                 self.result.restarts[name] = done + 1
                 self.swarm.restart(name)
                 self.note(f"{name} died ({how}) at step {self.k}: restarted ({done + 1})")

@@ -17,7 +17,7 @@ from bus import keys
 from bus.errors import MessageError
 from bus.messages import Event, WorldState
 from bus.runconfig import RunConfig
-from bus.shell import log
+from bus.shell import config_difference, log
 from recorder.errors import RecorderError
 from recorder.foxglove import TOPICS as VIEW_TOPICS
 from recorder.log import LogWriter, Views, json_topic
@@ -88,13 +88,21 @@ def _check_same_run(path: Path, config: RunConfig) -> None:
                 metadata = getattr(record, "metadata", None)
                 if getattr(record, "name", None) == "run" and isinstance(metadata, dict):
                     try:
-                        run = json.loads(metadata["config"])["run_id"]
-                    except (KeyError, TypeError, ValueError):
+                        logged = RunConfig.from_wire(json.loads(metadata["config"]))
+                    except (KeyError, TypeError, ValueError):  # RunConfigError is one
                         raise ResumeError(
                             f"{path}: its 'run' metadata is not a run configuration"
                         ) from None
-                    if run != config.run_id:
-                        raise ResumeError(f"{path} is a log of run {run!r}, not {config.run_id!r}")
+                    if logged.run_id != config.run_id:
+                        raise ResumeError(
+                            f"{path} is a log of run {logged.run_id!r}, not {config.run_id!r}"
+                        )
+                    differs = config_difference(config, logged, "the log's")
+                    if differs:  # a changed run.json: the log is of another run
+                        raise ResumeError(
+                            f"refused: --config is not the configuration of the log it "
+                            f"continues ({path}): {differs}"
+                        )
                     return
         except RecoverError as exc:
             raise ResumeError(str(exc)) from None

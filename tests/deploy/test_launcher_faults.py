@@ -17,6 +17,7 @@ from conftest import launcher_exited, left_behind, logs_dir, read_pids, wait_for
 
 from bus import keys
 from bus.messages import Event
+from bus.runconfig import RunConfig
 from recorder.log import read_log
 
 pytestmark = pytest.mark.processes
@@ -151,7 +152,6 @@ def test_a_busy_endpoint_is_said_before_anything_starts(tmp_path):
     assert not logs_dir(out).exists()
 
 
-
 # --- 19.6: the launcher's own wait has a deadline ----------------------------------------
 
 
@@ -164,3 +164,42 @@ def test_a_frozen_world_fails_the_start_after_the_ready_timeout(tmp_path):
     assert code == 1, (stdout, stderr)
     assert stdout.startswith("failed: the world did not say ready within 11 s (frozen?"), stdout
     assert "no log written" in stdout and "Traceback" not in stderr
+
+
+# --- 19.5: a node that rejoins checks it is the same run ---------------------------------
+
+
+def change_run_json(out, **changes):
+    path = logs_dir(out) / "run.json"
+    RunConfig.from_file(path).replace(**changes).to_file(path)
+
+
+def test_a_restarted_agent_with_a_changed_run_json_is_refused(tmp_path):
+    process, out = launch(tmp_path, "--agents", "2", "--steps", "1000000", "--restart", "agents")
+    procs = running(out, 2, process)
+    change_run_json(out, alpha=1.5)
+    os.kill(procs["agent-0"].pid, signal.SIGKILL)
+    agent_log = logs_dir(out) / "agent-0.log"
+    wait_for(lambda: "refused" in agent_log.read_text(), "the restarted agent's refusal",
+             unless=launcher_exited(process))  # fmt: skip
+    time.sleep(0.5)  # the launcher sees it exit
+    process.send_signal(signal.SIGINT)
+    code, stdout, stderr = finish(process)
+    assert code == 130, (stdout, stderr)
+    why = "refused: --config is not the world's run configuration: alpha 1.5 (the world's 0.01)"
+    assert why in agent_log.read_text().strip().splitlines()[-1], agent_log.read_text()
+    assert "agent-0 died (exit 2) at step" in stderr and why in stderr, stderr
+    assert stderr.count("restarted (") == 1, stderr  # a refused agent is not restarted again
+
+
+def test_a_restarted_recorder_with_a_changed_run_json_is_refused(tmp_path):
+    process, out = launch(tmp_path, "--agents", "2", "--steps", "1000000", "--restart", "recorder")
+    procs = running(out, 2, process)
+    change_run_json(out, steps=50)
+    os.kill(procs["recorder"].pid, signal.SIGKILL)
+    code, stdout, stderr = finish(process)
+    assert code == 1, (stdout, stderr)
+    assert stdout.startswith("failed: the recorder died (exit 2) at step"), stdout
+    assert "refused: --config is not the configuration of the log it continues" in stdout
+    assert "steps 50 (the log's 1000000)" in stdout, stdout
+    assert not left_behind(procs.values())
