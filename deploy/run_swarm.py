@@ -27,7 +27,7 @@ from pathlib import Path  # noqa: E402
 from bus.cli import OneLineErrors  # noqa: E402
 from bus.errors import BusError  # noqa: E402
 from bus.links import LinkTable, parse_per_agent  # noqa: E402
-from bus.session import check_endpoint  # noqa: E402
+from bus.session import check_endpoint, local_connect_endpoint  # noqa: E402
 from deploy.options import (  # noqa: E402
     RUNS_DIR,
     add_output_options,
@@ -143,7 +143,9 @@ def _main(argv: list[str] | None, stop: SignalFlag) -> int:
     if args.robots and args.inproc:
         fail(parser, "--robots: --inproc has no bus for real rovers")
     if args.secure_dir is not None:
-        problem = check_secure_dir(args.secure_dir, args.agents, args.profile)
+        host = local_connect_endpoint(args.endpoint or "tcp/127.0.0.1:0").partition("/")[2]
+        host = re.split(r"[?#]", host, maxsplit=1)[0].rpartition(":")[0]
+        problem = check_secure_dir(args.secure_dir, args.agents, args.profile, args.auth, host)
         if problem:
             fail(parser, f"--secure-dir: {problem}")
     if args.view:

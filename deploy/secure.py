@@ -31,6 +31,7 @@ import sys
 from pathlib import Path
 
 from cryptography import x509
+from cryptography.exceptions import InvalidSignature
 from cryptography.hazmat.primitives import hashes, serialization
 from cryptography.hazmat.primitives.asymmetric import ec
 from cryptography.x509.oid import ExtendedKeyUsageOID, NameOID
@@ -290,8 +291,17 @@ def prepare(
     return write_configs(folder, config, out_dir, auth)
 
 
-def check_secure_dir(folder: Path, n_agents: int, profile: str = "secure") -> str | None:
-    """What is wrong with a --secure-dir for a run of ``n_agents``, or None."""
+def check_secure_dir(
+    folder: Path,
+    n_agents: int,
+    profile: str = "secure",
+    auth: str = "mtls",
+    host: str = DEFAULT_HOSTS[1],
+    now: datetime.datetime | None = None,
+) -> str | None:
+    """What is wrong with a --secure-dir for a run of ``n_agents``, or None. With mutual
+    TLS each node's certificate is checked as TLS will (``certificate_problem``); the
+    world's must name ``host``, the one the others connect to."""
     if profile != "secure":
         return "needs --profile secure"
     if not ca_file(folder).exists():
@@ -300,7 +310,79 @@ def check_secure_dir(folder: Path, n_agents: int, profile: str = "secure") -> st
     missing = has_nodes(folder, names)
     if missing:
         return f"{folder} has no credentials for {', '.join(missing[:5])} (deploy.secure add)"
+    if auth != "mtls":
+        return None
+    now = now or datetime.datetime.now(datetime.UTC)
+    try:
+        ca = x509.load_pem_x509_certificate(ca_file(folder).read_bytes())
+    except (OSError, ValueError) as exc:
+        return f"{ca_file(folder)}: not a certificate ({exc})"
+    problem = _validity("the CA", ca, now)
+    if problem:
+        return problem
+    for name in names:
+        problem = certificate_problem(folder, name, ca, now, host if name == "world" else None)
+        if problem:
+            return f"{problem} ({node_files(folder, name).cert})"
     return None
+
+
+def _validity(who: str, cert: x509.Certificate, now: datetime.datetime) -> str | None:
+    if now > cert.not_valid_after_utc:
+        return f"{who}'s certificate expired on {cert.not_valid_after_utc:%Y-%m-%d %H:%M} UTC"
+    if now < cert.not_valid_before_utc:
+        return (
+            f"{who}'s certificate is not valid yet: from "
+            f"{cert.not_valid_before_utc:%Y-%m-%d %H:%M} UTC (is this host's clock right?)"
+        )
+    return None
+
+
+def certificate_problem(
+    folder: Path,
+    name: str,
+    ca: x509.Certificate,
+    now: datetime.datetime,
+    host: str | None = None,
+) -> str | None:
+    """Why TLS would refuse node ``name``'s certificate, or None: unreadable, expired, not
+    valid yet, signed by another CA, made out to another name, its key not its own, or
+    (``host``) not valid for the host the others connect to."""
+    files = node_files(folder, name)
+    try:
+        cert = x509.load_pem_x509_certificate(files.cert.read_bytes())
+        key = serialization.load_pem_private_key(files.key.read_bytes(), None)
+    except (OSError, ValueError, TypeError) as exc:
+        return f"{name}'s certificate or key cannot be read: {exc}"
+    problem = _validity(name, cert, now)
+    if problem:
+        return problem
+    try:
+        cert.verify_directly_issued_by(ca)
+    except (ValueError, TypeError, InvalidSignature):
+        return f"{name}'s certificate is signed by another CA ({cert.issuer.rfc4514_string()})"
+    names = [a.value for a in cert.subject.get_attributes_for_oid(NameOID.COMMON_NAME)]
+    if names != [name]:
+        return f"{name}'s certificate is made out to {', '.join(map(str, names)) or 'no name'}"
+    if key.public_key().public_bytes(*PUBLIC) != cert.public_key().public_bytes(*PUBLIC):
+        return f"{name}'s key is not the one of its certificate"
+    if host is not None and not _names_host(cert, host):
+        return f"{name}'s certificate is not valid for {host} (deploy.secure init --host)"
+    return None
+
+
+PUBLIC = (serialization.Encoding.DER, serialization.PublicFormat.SubjectPublicKeyInfo)
+
+
+def _names_host(cert: x509.Certificate, host: str) -> bool:
+    try:
+        san = cert.extensions.get_extension_for_class(x509.SubjectAlternativeName).value
+    except x509.ExtensionNotFound:
+        return False
+    try:
+        return ipaddress.ip_address(host.strip("[]")) in san.get_values_for_type(x509.IPAddress)
+    except ValueError:
+        return host.lower() in (n.lower() for n in san.get_values_for_type(x509.DNSName))
 
 
 def add_profile_options(parser: argparse.ArgumentParser) -> None:

@@ -135,6 +135,20 @@ def why_it_died(name: str, path: Path) -> str:
     return f": {line[:300]}"
 
 
+def not_ready(world_log: Path) -> list[str]:
+    """The processes that the world's "not ready after" line names as missing."""
+    try:
+        text = world_log.read_text(encoding="utf-8", errors="replace")
+    except OSError:
+        return []
+    found = re.findall(r"not ready after .*: agents \[([\d, ]*)\] missing, recorder (\w+)", text)
+    if not found:
+        return []
+    agents, recorder = found[-1]
+    names = [f"agent-{i.strip()}" for i in agents.split(",") if i.strip()]
+    return (["recorder"] if recorder == "missing" else []) + names
+
+
 class LineReader:
     """The world's stdout, read in a thread: the main loop never blocks on it."""
 
@@ -499,6 +513,13 @@ def run_swarm(
             SignalFlag.restore(previous)
     for name, code in swarm.died_unasked().items():
         result.died.setdefault(name, code)
+    if (result.summary or {}).get("outcome") == "not-ready" and result.failure is None:
+        missing = not_ready(swarm.logs / "world.log")
+        if missing:
+            result.failure = (
+                f"not every process was ready in time: {', '.join(missing)} never came "
+                f"(see {swarm.logs / (missing[0] + '.log')})"
+            )
     world = result.world_status
     if world not in (0, None) and result.summary is None and result.failure is None:
         why = why_it_died("world", swarm.logs / "world.log")

@@ -203,3 +203,28 @@ def test_a_restarted_recorder_with_a_changed_run_json_is_refused(tmp_path):
     assert "refused: --config is not the configuration of the log it continues" in stdout
     assert "steps 50 (the log's 1000000)" in stdout, stdout
     assert not left_behind(procs.values())
+
+
+# --- 19.9: certificate trouble names itself ----------------------------------------------
+
+
+def test_a_node_whose_certificate_tls_refuses_is_named(tmp_path, monkeypatch, capsys):
+    """Past the launcher's own check (test_secure), an expired certificate that TLS refuses
+    at connect: the failure line names the node that never came."""
+    from test_secure import forge
+
+    from deploy import run_swarm, secure
+
+    keys_dir = tmp_path / "k"
+    secure.init(keys_dir, 2)
+    forge(keys_dir, "agent-1", days=(-10, -2))
+    monkeypatch.setattr(run_swarm, "check_secure_dir", lambda *args: None)
+    out = tmp_path / "r.mcap"
+    argv = ["--profile", "secure", "--secure-dir", str(keys_dir), "--agents", "2", "--out",
+            str(out), "--ready-timeout", "4", "--no-progress"]  # fmt: skip
+    assert run_swarm.main(argv) == 1
+    stdout = capsys.readouterr().out.splitlines()[1]  # after the profile's line
+    assert stdout.startswith(
+        f"failed: not every process was ready in time: agent-1 never came (see "
+        f"{logs_dir(out) / 'agent-1.log'})"
+    ), stdout

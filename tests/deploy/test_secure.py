@@ -4,12 +4,14 @@ with Zenoh's own key-expression inclusion), and the launcher's options."""
 
 from __future__ import annotations
 
+import datetime
 import json
 import stat
 
 import pytest
 import zenoh
 from cryptography import x509
+from cryptography.hazmat.primitives import hashes, serialization
 from cryptography.x509.oid import NameOID
 
 from bus import keys
@@ -258,3 +260,61 @@ def test_launcher_options(tmp_path, capsys, monkeypatch):
     assert run(["--secure-dir", str(tmp_path / "k"), "--agents", "2"]) == 2
     assert "needs --profile secure" in capsys.readouterr().err
     assert not (tmp_path / "runs").exists() or not list((tmp_path / "runs").iterdir())
+
+
+def forge(folder, name, *, days=(-1, 1), ca_folder=None, cn=None, hosts=None):
+    """Node ``name``'s certificate replaced by a crafted one (valid from days[0] to days[1]
+    from now, signed by ``ca_folder``'s CA, made out to ``cn``, for ``hosts``)."""
+    ca_folder = ca_folder or folder
+    ca = cert(ca_file(ca_folder))
+    ca_key = serialization.load_pem_private_key(ca_key_file(ca_folder).read_bytes(), None)
+    key = serialization.load_pem_private_key(node_files(folder, name).key.read_bytes(), None)
+    now = datetime.datetime.now(datetime.UTC)
+    hosts = hosts if hosts is not None else [name, "localhost", "127.0.0.1"]
+    made = (
+        x509.CertificateBuilder()
+        .subject_name(x509.Name([x509.NameAttribute(NameOID.COMMON_NAME, cn or name)]))
+        .issuer_name(ca.subject)
+        .public_key(key.public_key())
+        .serial_number(x509.random_serial_number())
+        .not_valid_before(now + datetime.timedelta(days=days[0]))
+        .not_valid_after(now + datetime.timedelta(days=days[1]))
+        .add_extension(secure._san(hosts), False)
+        .sign(ca_key, hashes.SHA256())
+    )
+    node_files(folder, name).cert.write_bytes(made.public_bytes(serialization.Encoding.PEM))
+
+
+@pytest.mark.parametrize(
+    ("node", "crafted", "why"),
+    [
+        ("agent-1", {"days": (-10, -2)}, "agent-1's certificate expired on "),
+        ("recorder", {"days": (2, 10)}, "recorder's certificate is not valid yet: from "),
+        ("agent-0", {"ca_folder": "other"}, "agent-0's certificate is signed by another CA"),
+        ("agent-1", {"cn": "agent-0"}, "agent-1's certificate is made out to agent-0"),
+        (
+            "world",
+            {"hosts": ["world", "localhost"]},
+            "world's certificate is not valid for 127.0.0.1",
+        ),
+    ],
+)
+def test_certificate_trouble_names_the_node_and_why(tmp_path, capsys, node, crafted, why):
+    keys_dir = tmp_path / "k"
+    init(keys_dir, 2)
+    if crafted.get("ca_folder"):
+        init(tmp_path / "other", 1)
+        crafted = {**crafted, "ca_folder": tmp_path / "other"}
+    forge(keys_dir, node, **crafted)
+    argv = ["--profile", "secure", "--secure-dir", str(keys_dir), "--agents", "2",
+            "--out", str(tmp_path / "r.mcap")]  # fmt: skip
+    try:
+        code = run_swarm.main(argv)
+    except SystemExit as exc:
+        code = exc.code
+    err = capsys.readouterr().err
+    assert code == 2 and len(err.splitlines()) == 1, err
+    assert f"--secure-dir: {why}" in err and str(node_files(keys_dir, node).cert) in err, err
+    assert not (tmp_path / "r.logs").exists()
+    forge(keys_dir, node)  # a good one again
+    assert secure.check_secure_dir(keys_dir, 2) is None
