@@ -24,6 +24,8 @@ from pathlib import Path
 from typing import IO
 
 PR_SET_PDEATHSIG = 1
+FALLOC_FL_KEEP_SIZE = 1
+TAIL_RESERVE = 64 * 1024  # bytes kept free for a node's last lines on a full disk
 
 
 def _libc_prctl() -> Callable[..., int] | None:
@@ -40,6 +42,37 @@ def _libc_prctl() -> Callable[..., int] | None:
 
 
 _PRCTL = _libc_prctl()
+
+
+def _libc_fallocate() -> Callable[..., int] | None:
+    if not sys.platform.startswith("linux"):
+        return None
+    try:
+        libc = ctypes.CDLL(ctypes.util.find_library("c") or None, use_errno=True)
+    except OSError:
+        return None
+    fallocate = libc.fallocate
+    fallocate.argtypes = [ctypes.c_int, ctypes.c_int, ctypes.c_long, ctypes.c_long]
+    fallocate.restype = ctypes.c_int
+    return fallocate
+
+
+_FALLOCATE = _libc_fallocate()
+
+
+def reserve_tail(f: IO[str], size: int = TAIL_RESERVE) -> None:
+    """Reserve ``size`` bytes of disk past the end of a node's output file (Linux
+    ``fallocate`` with KEEP_SIZE: the file does not grow), so that its last lines are
+    written even when the disk fills up; where that cannot be done, nothing."""
+    if _FALLOCATE is not None:
+        fd = f.fileno()
+        _FALLOCATE(fd, FALLOC_FL_KEEP_SIZE, os.fstat(fd).st_size, size)
+
+
+def release_tail(f: IO[str]) -> None:
+    """Give back what ``reserve_tail`` kept and was not written (a truncate to the size)."""
+    fd = f.fileno()
+    os.ftruncate(fd, os.fstat(fd).st_size)
 
 
 def _death_signal(parent: int) -> Callable[[], None] | None:

@@ -43,6 +43,7 @@ from deploy.runid import RunIdError, default_run_id, reserve, reserve_default  #
 from deploy.secure import add_profile_options, check_secure_dir  # noqa: E402
 from deploy.summary import signal_status  # noqa: E402
 from deploy.swarm import SwarmOptions, run_swarm  # noqa: E402
+from recorder.resume import cannot_write  # noqa: E402
 from recorder.view import LiveView, ViewError, add_view_option, check_view_port  # noqa: E402
 
 
@@ -187,7 +188,11 @@ def _main(argv: list[str] | None, stop: SignalFlag) -> int:
     except (RunIdError, OSError) as exc:
         option = "--out" if args.out is not None else "--run-id" if args.run_id else "runs/"
         fail(parser, f"{option}: {exc}")
-    config.to_file(folder / "run.json")
+    try:
+        config.to_file(folder / "run.json")
+    except OSError as exc:
+        say(f"failed: cannot write {folder / 'run.json'}: {exc.strerror}; nothing started")
+        return 1
     if args.inproc:
         return _inproc(args, config, out, stop)
     if args.profile == "secure":
@@ -234,6 +239,9 @@ def _inproc(args: argparse.Namespace, config, out: Path, stop: SignalFlag) -> in
             summary = run_inproc(config, out, progress=not args.no_progress, live=live)
         except KeyboardInterrupt:
             pass
+        except OSError as exc:  # the log's disk is full: one line, no traceback
+            say(f"failed: {cannot_write(out, exc)}")
+            return 1
         finally:
             SignalFlag.restore(previous)
     for signum in seen.signals:

@@ -13,6 +13,7 @@ here looks at it ten times a second. Each process's output goes to
 from __future__ import annotations
 
 import compileall
+import contextlib
 import importlib.util
 import json
 import os
@@ -33,7 +34,7 @@ from bus.runconfig import RunConfig
 from bus.security import with_protocol
 from bus.session import HUB_RUNTIME, SPOKE_RUNTIME, free_tcp_port, local_connect_endpoint
 from bus.signing import SECRET_ENV, new_secret
-from deploy.children import spawn, write_pids
+from deploy.children import release_tail, reserve_tail, spawn, write_pids
 from deploy.runid import logs_dir, reserve
 from deploy.secure import prepare
 from deploy.signals import SignalFlag
@@ -210,6 +211,7 @@ class Swarm:
         self.processes: dict[str, subprocess.Popen] = {}
         self.signalled: set[int] = set()  # pids the launcher sent a signal to
         self.log_files: dict[str, IO] = {}
+        self.write_error: str | None = None  # the first of the launcher's own writes that failed
 
     def argv(self, name: str, resume: bool = False) -> list[str]:
         cfg = str(self.config_file)
@@ -238,9 +240,12 @@ class Swarm:
         if log_file is None:
             # append mode: the launcher adds the world's stdout lines beside its stderr
             log_file = open(self.logs / f"{name}.log", "w", encoding="utf-8", buffering=1)  # noqa: SIM115
+            reserve_tail(log_file)
             self.log_files[name] = log_file
         else:
-            log_file.write(f"--- restarted by the launcher at {time.strftime('%H:%M:%S')} ---\n")
+            self.write_log(
+                name, f"--- restarted by the launcher at {time.strftime('%H:%M:%S')} ---\n"
+            )
         role = name if name in ("world", "recorder") else "agent"
         process = spawn(
             [sys.executable, *self.argv(name, resume), *self.secure_args(name)],
@@ -249,8 +254,18 @@ class Swarm:
             stdout_pipe=name == "world",
         )
         self.processes[name] = process
-        write_pids(self.pids_file, {n: p.pid for n, p in self.processes.items()})
+        try:
+            write_pids(self.pids_file, {n: p.pid for n, p in self.processes.items()})
+        except OSError as exc:  # a full disk: the processes are still the launcher's
+            self.write_error = self.write_error or f"cannot write {self.pids_file}: {exc.strerror}"
         return process
+
+    def write_log(self, name: str, text: str) -> None:
+        """A line into a node's output file; on a full disk it is dropped (and said once)."""
+        try:
+            self.log_files[name].write(text)
+        except OSError as exc:
+            self.write_error = self.write_error or f"cannot write {name}.log: {exc.strerror}"
 
     def start(self, stop: SignalFlag) -> subprocess.Popen | None:
         """Start every process, the world first; None if a signal came on the way."""
@@ -312,7 +327,14 @@ class Swarm:
 
     def close_files(self) -> None:
         for f in self.log_files.values():
-            f.close()
+            try:
+                f.flush()
+                release_tail(f)
+            except OSError:
+                pass
+            finally:
+                with contextlib.suppress(OSError):
+                    f.close()
 
 
 def _compile_packages() -> None:
@@ -375,12 +397,12 @@ class Run:
                 if isinstance(steps, int):  # the bar ends where the summary's rate does
                     self.bar.update(steps - self.bar.n)
                 self.bar.close()
-            self.swarm.log_files["world"].write(line)
+            self.swarm.write_log("world", line)
         elif text.startswith("paused") or text == "resumed":
             self.note(f"world {text} at step {self.k}")
-            self.swarm.log_files["world"].write(line)
+            self.swarm.write_log("world", line)
         else:
-            self.swarm.log_files["world"].write(line)
+            self.swarm.write_log("world", line)
 
     def check_children(self) -> str | None:
         """Restart what died where asked; the failure that ends the run, if any. A process
@@ -410,6 +432,8 @@ class Run:
             why = why_it_died(name, log)
             if not self.ready:
                 return f"{name} died ({how}) before the run started{why} (see {log})"
+            if name == "recorder" and "recorder.recover" in why:  # it said what was kept
+                return f"the recorder died ({how}) at step {self.k}{why} (see {log})"
             if name == "recorder":
                 ends = (
                     f"the log ends there ({self.swarm.out})"
@@ -511,6 +535,8 @@ def run_swarm(
         swarm.close_files()
         if previous is not None:
             SignalFlag.restore(previous)
+    if swarm.write_error:
+        run.note(f"{swarm.write_error} (disk full?)")
     for name, code in swarm.died_unasked().items():
         result.died.setdefault(name, code)
     if (result.summary or {}).get("outcome") == "not-ready" and result.failure is None:

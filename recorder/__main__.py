@@ -21,7 +21,7 @@ from bus.shell import log, run_node  # noqa: E402
 from bus.signing import SigningError, secret_from_env  # noqa: E402
 from recorder.checks import ALWAYS_RECORDED, DATA_KINDS  # noqa: E402
 from recorder.node import RecorderNodeConfig, main  # noqa: E402
-from recorder.resume import previous_path  # noqa: E402
+from recorder.resume import cannot_write, previous_path  # noqa: E402
 from recorder.view import add_view_option  # noqa: E402
 
 
@@ -111,4 +111,8 @@ if __name__ == "__main__":
     if _EARLY:
         log("recorder", f"stopped by signal {_EARLY[0]} while starting; no log written")
         sys.exit(0)
-    sys.exit(run_node("recorder", main, config))
+    try:
+        sys.exit(run_node("recorder", main, config))
+    except OSError as exc:  # the log's disk is full, or gone: one line, not a traceback
+        log("recorder", cannot_write(config.out, exc))
+        sys.exit(1)

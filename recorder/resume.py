@@ -8,6 +8,7 @@ OUT.prev (the next --resume starts from it again) or in OUT.
 
 from __future__ import annotations
 
+import errno
 import json
 import os
 import time
@@ -29,6 +30,15 @@ NAME = "recorder"
 
 class ResumeError(RecorderError, ValueError):
     """An --out that cannot be resumed (not a log, or another run's)."""
+
+
+def cannot_write(out: Path, exc: OSError) -> str:
+    """The recorder's last line when its log cannot be written any more."""
+    full = " (disk full)" if exc.errno == errno.ENOSPC else ""
+    return (
+        f"cannot write {exc.filename or out}: {exc.strerror or exc}{full}; what reached the "
+        f"disk is kept: python -m recorder.recover {out}"
+    )
 
 
 def previous_path(out: Path) -> Path:

@@ -228,3 +228,45 @@ def test_a_node_whose_certificate_tls_refuses_is_named(tmp_path, monkeypatch, ca
         f"failed: not every process was ready in time: agent-1 never came (see "
         f"{logs_dir(out) / 'agent-1.log'})"
     ), stdout
+
+
+# --- 19.8: a full disk is one line -------------------------------------------------------
+
+
+@pytest.fixture
+def small_disk(tmp_path):
+    """A 600 kB tmpfs (root only; mounted here, unmounted at the end)."""
+    disk = tmp_path / "disk"
+    disk.mkdir()
+    mount = subprocess.run(["mount", "-t", "tmpfs", "-o", "size=600k", "tmpfs", str(disk)],
+                           capture_output=True, text=True)  # fmt: skip
+    if mount.returncode != 0:
+        pytest.skip(f"cannot mount a small tmpfs here: {mount.stderr.strip()}")
+    yield disk
+    subprocess.run(["umount", "-l", str(disk)], check=True)
+
+
+def test_a_full_disk_is_one_line_and_every_log_keeps_its_last_line(tmp_path, small_disk):
+    out = small_disk / "run.mcap"
+    process = subprocess.Popen(
+        [sys.executable, str(RUN_SWARM), "--out", str(out), "--no-progress", "--agents", "2",
+         "--steps", "100000"],
+        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=tmp_path,
+    )  # fmt: skip
+    code, stdout, stderr = finish(process)
+    assert code == 1, (stdout, stderr)
+    first = stdout.splitlines()[0]
+    assert first.startswith("failed: the recorder died (exit 1) at step "), first
+    assert f"cannot write {out}: No space left on device (disk full)" in first, first
+    assert f"python -m recorder.recover {out}" in first, first
+    logs = logs_dir(out)
+    last = {p.stem: p.read_text().strip().splitlines()[-1] for p in logs.glob("*.log")}
+    assert "cannot write" in last["recorder"], last
+    assert all("answered" in last[f"agent-{i}"] for i in range(2)), last
+    assert any("ended: stopped" in line for line in (logs / "world.log").read_text().splitlines())
+    texts = [stderr, *(p.read_text() for p in logs.glob("*.log"))]
+    assert not any("Traceback" in text for text in texts), texts
+    fixed = tmp_path / "fixed.mcap"
+    subprocess.run([sys.executable, "-m", "recorder.recover", str(out), "--out", str(fixed)],
+                   check=True, capture_output=True)  # fmt: skip
+    assert len(read_log(fixed).states()) > 50
