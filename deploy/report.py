@@ -13,8 +13,9 @@ from pathlib import Path
 
 from bus.runconfig import RunConfig
 from deploy import summary as report_lines
+from deploy.evaluation import EvaluationSkipped, quick_scores  # numba: inside, when asked
 from deploy.logevents import log_events
-from deploy.signals import SignalFlag
+from deploy.signals import SignalFlag, interrupting
 from deploy.summary import RunReport, outcome, signal_status
 from deploy.swarm import SwarmResult, log_is_complete, log_written
 
@@ -87,15 +88,17 @@ def print_report(args, report: RunReport, extra: str, stop: SignalFlag, config: 
 
 def evaluate(args, path: Path, stop: SignalFlag, hindered_by: tuple[str, ...] = ()) -> bool:
     """Print d(s) and its note; False where the --plot figure could not be written."""
-    from deploy.evaluation import EvaluationSkipped, quick_scores  # numba: only when asked
-
     try:
-        scores = quick_scores(
-            path,
-            plot=args.plot,
-            note=lambda text: say(text, file=sys.stderr),
-            stopped=lambda: stop.signal is not None,
-        )
+        with interrupting(stop):  # a signal ends the scoring at once, even in numba's compile
+            scores = quick_scores(
+                path,
+                plot=args.plot,
+                note=lambda text: say(text, file=sys.stderr),
+                stopped=lambda: stop.signal is not None,
+            )
+    except KeyboardInterrupt:
+        say("d(s): not computed (stopped)")
+        return True
     except EvaluationSkipped as exc:
         say(str(exc))
         return True

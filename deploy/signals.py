@@ -2,8 +2,10 @@
 
 from __future__ import annotations
 
+import contextlib
 import signal
 import socket
+from collections.abc import Iterator
 from typing import Any
 
 STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)  # SIGHUP: a closed terminal
@@ -30,6 +32,25 @@ class SignalFlag:
     def restore(previous: dict[int, Any]) -> None:
         for sig, handler in previous.items():
             signal.signal(sig, handler)
+
+
+@contextlib.contextmanager
+def interrupting(flag: SignalFlag) -> Iterator[None]:
+    """Inside, a stop signal sets ``flag`` and raises KeyboardInterrupt (the first one
+    only): for work that has nothing to finish (the d(s) scoring of a finished log) and
+    may sit in compiled code for seconds. Main thread only."""
+
+    def handler(signum: int, frame: object) -> None:
+        first = flag.signal is None
+        flag.handler(signum, frame)
+        if first:
+            raise KeyboardInterrupt
+
+    previous = {s: signal.signal(s, handler) for s in STOP_SIGNALS}
+    try:
+        yield
+    finally:
+        SignalFlag.restore(previous)
 
 
 class SignalsSeen:

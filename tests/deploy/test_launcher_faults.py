@@ -108,6 +108,26 @@ def test_a_signal_stops_the_launcher_whatever_its_stdout(tmp_path, stdout, sig, 
     assert not read_log(out).truncated and "run-end" in events(out)
 
 
+def test_a_signal_during_the_scoring_stops_it_at_once(tmp_path):
+    """d(s) of a finished log, numba compiling its kernels (a fresh cache): Ctrl-C ends it."""
+    out = tmp_path / "run.mcap"
+    process = subprocess.Popen(
+        [sys.executable, str(RUN_SWARM), "--out", str(out), "--no-progress", "--agents", "2",
+         "--steps", "400"],
+        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=tmp_path,
+        env={**os.environ, "NUMBA_CACHE_DIR": str(tmp_path / "numba")},
+    )  # fmt: skip
+    first = process.stdout.readline()
+    assert first.startswith("done"), first
+    time.sleep(0.5)
+    process.send_signal(signal.SIGINT)
+    start = time.monotonic()
+    code, stdout, stderr = finish(process)
+    assert time.monotonic() - start < 5.0
+    assert code == 130, (stdout, stderr)
+    assert "d(s): not computed (stopped)" in stdout and "Traceback" not in stderr, stderr
+
+
 # --- 23.7: no log named that does not exist ----------------------------------------------
 
 
