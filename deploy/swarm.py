@@ -124,7 +124,7 @@ def last_line(path: Path) -> str | None:
     return None
 
 
-def why_it_died(name: str, path: Path) -> str:
+def why_it_died(path: Path) -> str:
     """``: <its last line>`` for a failure line, a busy port said as such; "" if none."""
     line = last_line(path)
     if line is None:
@@ -429,7 +429,7 @@ class Run:
                 continue
             self.dead.add(name)
             log = self.swarm.logs / f"{name}.log"
-            why = why_it_died(name, log)
+            why = why_it_died(log)
             if not self.ready:
                 return f"{name} died ({how}) before the run started{why} (see {log})"
             if name == "recorder" and "recorder.recover" in why:  # it said what was kept
@@ -548,7 +548,7 @@ def run_swarm(
             )
     world = result.world_status
     if world not in (0, None) and result.summary is None and result.failure is None:
-        why = why_it_died("world", swarm.logs / "world.log")
+        why = why_it_died(swarm.logs / "world.log")
         if why and stop.signal is None:
             result.failure = f"the world died ({describe_exit(world)}){why}"
     result.signal = stop.signal

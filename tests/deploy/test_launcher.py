@@ -309,9 +309,9 @@ def test_a_dead_node_is_named_with_its_last_line(tmp_path):
         "not create a new TCP listener bound to tcp/127.0.0.1:59607#so_rcvbuf=4194304: "
         "[127.0.0.1:59607: Address already in use (os error 98)]\n"
     )
-    assert why_it_died("world", log) == (
+    assert why_it_died(log) == (
         ": cannot listen on tcp/127.0.0.1:59607: address in use (another world or program there)"
     )
     log.write_text("01:00:00 agent-2: refused: another run's configuration (alpha)\n--- x ---\n")
-    assert why_it_died("agent-2", log) == ": refused: another run's configuration (alpha)"
-    assert why_it_died("world", tmp_path / "none.log") == ""
+    assert why_it_died(log) == ": refused: another run's configuration (alpha)"
+    assert why_it_died(tmp_path / "none.log") == ""
