@@ -409,10 +409,10 @@ class Run:
         that exits 0 has ended (the world's token went, or the run ended): not a death."""
         if self.swarm.processes["world"].poll() is not None or self.result.summary is not None:
             return None
-        waited = time.monotonic() - self.launched
-        if not self.ready and waited > self.options.ready_timeout + READY_GRACE:
+        limit = self.options.ready_timeout + READY_GRACE
+        if not self.ready and time.monotonic() - self.launched > limit:
             log = self.swarm.logs / "world.log"
-            return f"the world did not say ready within {waited:.0f} s (frozen? see {log})"
+            return f"the world did not say ready within {limit:g} s (frozen? see {log})"
         for name, process in list(self.swarm.processes.items()):
             code = process.poll()
             if name == "world" or name in self.dead or code in (None, 0):

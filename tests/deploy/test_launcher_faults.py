@@ -13,7 +13,15 @@ import time
 from pathlib import Path
 
 import pytest
-from conftest import launcher_exited, left_behind, logs_dir, read_pids, wait_for, wait_for_processes
+from conftest import (
+    Proc,
+    launcher_exited,
+    left_behind,
+    logs_dir,
+    read_pids,
+    wait_for,
+    wait_for_processes,
+)
 
 from bus import keys
 from bus.messages import Event
@@ -202,7 +210,9 @@ def test_a_restarted_agent_with_a_changed_run_json_is_refused(tmp_path):
     agent_log = logs_dir(out) / "agent-0.log"
     wait_for(lambda: "refused" in agent_log.read_text(), "the restarted agent's refusal",
              unless=launcher_exited(process))  # fmt: skip
-    time.sleep(0.5)  # the launcher sees it exit
+    restarted = Proc.of("agent-0", read_pids(logs_dir(out))["agent-0"])
+    wait_for(lambda: restarted is None or not restarted.running(), "the refused agent's exit")
+    time.sleep(0.5)  # the launcher looks at its processes ten times a second
     process.send_signal(signal.SIGINT)
     code, stdout, stderr = finish(process)
     assert code == 130, (stdout, stderr)
