@@ -429,7 +429,7 @@ class Run:
                 continue
             self.dead.add(name)
             log = self.swarm.logs / f"{name}.log"
-            why = why_it_died(log)
+            why = why_it_died(log) if code > 0 else ""  # a kill says nothing in the log
             if not self.ready:
                 return f"{name} died ({how}) before the run started{why} (see {log})"
             if name == "recorder" and "recorder.recover" in why:  # it said what was kept
@@ -547,7 +547,7 @@ def run_swarm(
                 f"(see {swarm.logs / (missing[0] + '.log')})"
             )
     world = result.world_status
-    if world not in (0, None) and result.summary is None and result.failure is None:
+    if world is not None and world > 0 and result.summary is None and result.failure is None:
         why = why_it_died(swarm.logs / "world.log")
         if why and stop.signal is None:
             result.failure = f"the world died ({describe_exit(world)}){why}"
