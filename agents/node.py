@@ -24,7 +24,7 @@ import zenoh
 
 from agents.controllers import Controller, ControllerConfig, agent_rng, create_controller
 from agents.errors import AgentsError
-from agents.runconfig import RunConfig
+from agents.runconfig import RunConfig, config_difference
 from agents.shapes import shape_from_spec
 from agents.window import STEP_WINDOW, StepWindow
 from bus import keys
@@ -32,7 +32,13 @@ from bus.callbacks import direct
 from bus.errors import MessageError
 from bus.messages import Event, Sensor
 from bus.session import BusConfig
-from bus.shell import DropCounts, fetch_run_config, log, open_when_ready, reliable_publisher
+from bus.shell import (
+    DropCounts,
+    fetch_run_config,
+    log,
+    open_when_ready,
+    reliable_publisher,
+)
 from bus.stopflag import StopFlag
 
 
@@ -45,6 +51,7 @@ class AgentNodeConfig:
     wait: float = 30.0  # seconds to wait for the hub and the world
 
 
+EXIT_REFUSED = 2  # not this run's agent: another index, or another configuration
 REPORT_EVERY = 1.0  # seconds: agent-drops events at most this often while drops come
 
 
@@ -145,12 +152,17 @@ def main(cfg: AgentNodeConfig) -> int:
         log(name, text)
 
     with open_when_ready(cfg.bus, cfg.wait, stop, on_wait=waiting) as session:
-        run_config = cfg.run_config or fetch_run_config(
+        worlds = fetch_run_config(
             session, cfg.run, cfg.wait, stop, on_wait=waiting, decode=RunConfig.decode
         )
+        run_config = cfg.run_config or worlds
+        differs = config_difference(run_config, worlds, "the world's")
+        if differs:  # a changed --config file: not the run the world runs
+            log(name, f"refused: --config is not the world's run configuration: {differs}")
+            return EXIT_REFUSED
         if cfg.agent >= run_config.n_agents:
             log(name, f"no agent {cfg.agent} in a run of {run_config.n_agents}")
-            return 2
+            return EXIT_REFUSED
         controller = create_controller(
             ControllerConfig.from_run(run_config),
             shape_from_spec(run_config.shape),

@@ -374,3 +374,21 @@ WIRE_OPTIONAL = {
         "pose_timeout",
     )
 }
+
+
+def config_difference(ours: RunConfig, theirs: RunConfig, whose: str) -> str | None:
+    """None where two run configurations are the same run, else the fields that differ
+    (the first three, by name) in one phrase: ``alpha 1.5 (the world's 0.01)``."""
+    a, b = (json.loads(json.dumps(c.to_wire(), sort_keys=True)) for c in (ours, theirs))
+    names = sorted(k for k in a.keys() | b.keys() if a.get(k) != b.get(k))
+    if not names:
+        return None
+    return ", ".join(
+        f"{k} {_short(a.get(k, 'default'))} ({whose} {_short(b.get(k, 'default'))})"
+        for k in names[:3]
+    ) + (f" and {len(names) - 3} more" if len(names) > 3 else "")
+
+
+def _short(value: object) -> str:
+    text = json.dumps(value) if not isinstance(value, str) else value
+    return text if len(text) <= 40 else text[:37] + "..."

@@ -13,6 +13,7 @@ here looks at it ten times a second. Each process's output goes to
 from __future__ import annotations
 
 import compileall
+import contextlib
 import importlib.util
 import json
 import os
@@ -33,7 +34,7 @@ from agents.runconfig import RunConfig
 from bus.security import with_protocol
 from bus.session import HUB_RUNTIME, SPOKE_RUNTIME, free_tcp_port, local_connect_endpoint
 from bus.signing import SECRET_ENV, new_secret
-from deploy.children import spawn, write_pids
+from deploy.children import release_tail, reserve_tail, spawn, write_pids
 from deploy.runid import logs_dir, reserve
 from deploy.secure import prepare
 from deploy.signals import SignalFlag
@@ -42,12 +43,15 @@ from deploy.summary import describe_exit
 POLL = 0.1  # seconds between looks at the flag, the world's output and the processes
 WORLD_STOP = 3.0  # seconds the world gets to end its run cleanly after SIGTERM
 MCAP_MAGIC = b"\x89MCAP0\r\n"
+REFUSED = 2  # a node's exit status for input it refuses (another run's configuration)
+READY_GRACE = 10.0  # s beyond --ready-timeout for a world that never says ready or not
 
 
 @dataclass(frozen=True)
 class SwarmOptions:
     endpoint: str | None = None  # where the world listens; default a free loopback port
     ready_timeout: float = 30.0
+    recorder_timeout: float = 10.0  # the world's: a lost or stuck recorder fails the run
     shutdown_timeout: float = 5.0
     progress: bool = True
     restart: frozenset[str] = frozenset()  # "recorder", "agents": restart when they die
@@ -120,7 +124,7 @@ def last_line(path: Path) -> str | None:
     return None
 
 
-def why_it_died(name: str, path: Path) -> str:
+def why_it_died(path: Path) -> str:
     """``: <its last line>`` for a failure line, a busy port said as such; "" if none."""
     line = last_line(path)
     if line is None:
@@ -130,6 +134,20 @@ def why_it_died(name: str, path: Path) -> str:
         where = listen.group(1) if listen else "its endpoint"
         return f": cannot listen on {where}: address in use (another world or program there)"
     return f": {line[:300]}"
+
+
+def not_ready(world_log: Path) -> list[str]:
+    """The processes that the world's "not ready after" line names as missing."""
+    try:
+        text = world_log.read_text(encoding="utf-8", errors="replace")
+    except OSError:
+        return []
+    found = re.findall(r"not ready after .*: agents \[([\d, ]*)\] missing, recorder (\w+)", text)
+    if not found:
+        return []
+    agents, recorder = found[-1]
+    names = [f"agent-{i.strip()}" for i in agents.split(",") if i.strip()]
+    return (["recorder"] if recorder == "missing" else []) + names
 
 
 class LineReader:
@@ -193,11 +211,13 @@ class Swarm:
         self.processes: dict[str, subprocess.Popen] = {}
         self.signalled: set[int] = set()  # pids the launcher sent a signal to
         self.log_files: dict[str, IO] = {}
+        self.write_error: str | None = None  # the first of the launcher's own writes that failed
 
     def argv(self, name: str, resume: bool = False) -> list[str]:
         cfg = str(self.config_file)
         if name == "world":
             args = ["-m", "world", "--config", cfg, "--listen", self.endpoint]
+            args += ["--recorder-timeout", str(self.options.recorder_timeout)]
             return [*args, "--ready-timeout", str(self.options.ready_timeout)]
         if name == "recorder":
             args = ["-m", "recorder", "--config", cfg, "--connect", self.connect]
@@ -220,9 +240,12 @@ class Swarm:
         if log_file is None:
             # append mode: the launcher adds the world's stdout lines beside its stderr
             log_file = open(self.logs / f"{name}.log", "w", encoding="utf-8", buffering=1)  # noqa: SIM115
+            reserve_tail(log_file)
             self.log_files[name] = log_file
         else:
-            log_file.write(f"--- restarted by the launcher at {time.strftime('%H:%M:%S')} ---\n")
+            self.write_log(
+                name, f"--- restarted by the launcher at {time.strftime('%H:%M:%S')} ---\n"
+            )
         role = name if name in ("world", "recorder") else "agent"
         process = spawn(
             [sys.executable, *self.argv(name, resume), *self.secure_args(name)],
@@ -231,8 +254,18 @@ class Swarm:
             stdout_pipe=name == "world",
         )
         self.processes[name] = process
-        write_pids(self.pids_file, {n: p.pid for n, p in self.processes.items()})
+        try:
+            write_pids(self.pids_file, {n: p.pid for n, p in self.processes.items()})
+        except OSError as exc:  # a full disk: the processes are still the launcher's
+            self.write_error = self.write_error or f"cannot write {self.pids_file}: {exc.strerror}"
         return process
+
+    def write_log(self, name: str, text: str) -> None:
+        """A line into a node's output file; on a full disk it is dropped (and said once)."""
+        try:
+            self.log_files[name].write(text)
+        except OSError as exc:
+            self.write_error = self.write_error or f"cannot write {name}.log: {exc.strerror}"
 
     def start(self, stop: SignalFlag) -> subprocess.Popen | None:
         """Start every process, the world first; None if a signal came on the way."""
@@ -294,7 +327,14 @@ class Swarm:
 
     def close_files(self) -> None:
         for f in self.log_files.values():
-            f.close()
+            try:
+                f.flush()
+                release_tail(f)
+            except OSError:
+                pass
+            finally:
+                with contextlib.suppress(OSError):
+                    f.close()
 
 
 def _compile_packages() -> None:
@@ -357,18 +397,22 @@ class Run:
                 if isinstance(steps, int):  # the bar ends where the summary's rate does
                     self.bar.update(steps - self.bar.n)
                 self.bar.close()
-            self.swarm.log_files["world"].write(line)
+            self.swarm.write_log("world", line)
         elif text.startswith("paused") or text == "resumed":
             self.note(f"world {text} at step {self.k}")
-            self.swarm.log_files["world"].write(line)
+            self.swarm.write_log("world", line)
         else:
-            self.swarm.log_files["world"].write(line)
+            self.swarm.write_log("world", line)
 
     def check_children(self) -> str | None:
         """Restart what died where asked; the failure that ends the run, if any. A process
         that exits 0 has ended (the world's token went, or the run ended): not a death."""
         if self.swarm.processes["world"].poll() is not None or self.result.summary is not None:
             return None
+        limit = self.options.ready_timeout + READY_GRACE
+        if not self.ready and time.monotonic() - self.launched > limit:
+            log = self.swarm.logs / "world.log"
+            return f"the world did not say ready within {limit:g} s (frozen? see {log})"
         for name, process in list(self.swarm.processes.items()):
             code = process.poll()
             if name == "world" or name in self.dead or code in (None, 0):
@@ -377,16 +421,19 @@ class Run:
             kind = "recorder" if name == "recorder" else "agents"
             done = self.result.restarts.get(name, 0)
             how = describe_exit(code)
-            if kind in self.options.restart and done < self.options.max_restarts:
+            refused = code == REFUSED  # bad input (another run's --config): again refused
+            if kind in self.options.restart and done < self.options.max_restarts and not refused:
                 self.result.restarts[name] = done + 1
                 self.swarm.restart(name)
                 self.note(f"{name} died ({how}) at step {self.k}: restarted ({done + 1})")
                 continue
             self.dead.add(name)
             log = self.swarm.logs / f"{name}.log"
-            why = why_it_died(name, log)
+            why = why_it_died(log) if code > 0 else ""  # a kill says nothing in the log
             if not self.ready:
                 return f"{name} died ({how}) before the run started{why} (see {log})"
+            if name == "recorder" and "recorder.recover" in why:  # it said what was kept
+                return f"the recorder died ({how}) at step {self.k}{why} (see {log})"
             if name == "recorder":
                 ends = (
                     f"the log ends there ({self.swarm.out})"
@@ -433,6 +480,8 @@ class Run:
         """After the world's end: the others leave by themselves (the recorder finishes its
         log); a signal meanwhile, or the deadline, stops the rest."""
         deadline = time.monotonic() + timeout
+        if (self.result.summary or {}).get("outcome") == "recorder-lost":
+            deadline = time.monotonic()  # a recorder that is there but stuck: no waiting
         while self.swarm.alive() and time.monotonic() < deadline:
             if self.stop.signal is not None:
                 break
@@ -486,11 +535,20 @@ def run_swarm(
         swarm.close_files()
         if previous is not None:
             SignalFlag.restore(previous)
+    if swarm.write_error:
+        run.note(f"{swarm.write_error} (disk full?)")
     for name, code in swarm.died_unasked().items():
         result.died.setdefault(name, code)
+    if (result.summary or {}).get("outcome") == "not-ready" and result.failure is None:
+        missing = not_ready(swarm.logs / "world.log")
+        if missing:
+            result.failure = (
+                f"not every process was ready in time: {', '.join(missing)} never came "
+                f"(see {swarm.logs / (missing[0] + '.log')})"
+            )
     world = result.world_status
-    if world not in (0, None) and result.summary is None and result.failure is None:
-        why = why_it_died("world", swarm.logs / "world.log")
+    if world is not None and world > 0 and result.summary is None and result.failure is None:
+        why = why_it_died(swarm.logs / "world.log")
         if why and stop.signal is None:
             result.failure = f"the world died ({describe_exit(world)}){why}"
     result.signal = stop.signal

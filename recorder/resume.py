@@ -8,12 +8,13 @@ OUT.prev (the next --resume starts from it again) or in OUT.
 
 from __future__ import annotations
 
+import errno
 import json
 import os
 import time
 from pathlib import Path
 
-from agents.runconfig import RunConfig
+from agents.runconfig import RunConfig, config_difference
 from bus import keys
 from bus.errors import MessageError
 from bus.messages import Event, WorldState
@@ -29,6 +30,15 @@ NAME = "recorder"
 
 class ResumeError(RecorderError, ValueError):
     """An --out that cannot be resumed (not a log, or another run's)."""
+
+
+def cannot_write(out: Path, exc: OSError) -> str:
+    """The recorder's last line when its log cannot be written any more."""
+    full = " (disk full)" if exc.errno == errno.ENOSPC else ""
+    return (
+        f"cannot write {exc.filename or out}: {exc.strerror or exc}{full}; what reached the "
+        f"disk is kept: python -m recorder.recover {out}"
+    )
 
 
 def previous_path(out: Path) -> Path:
@@ -88,13 +98,21 @@ def _check_same_run(path: Path, config: RunConfig) -> None:
                 metadata = getattr(record, "metadata", None)
                 if getattr(record, "name", None) == "run" and isinstance(metadata, dict):
                     try:
-                        run = json.loads(metadata["config"])["run_id"]
-                    except (KeyError, TypeError, ValueError):
+                        logged = RunConfig.from_wire(json.loads(metadata["config"]))
+                    except (KeyError, TypeError, ValueError):  # RunConfigError is one
                         raise ResumeError(
                             f"{path}: its 'run' metadata is not a run configuration"
                         ) from None
-                    if run != config.run_id:
-                        raise ResumeError(f"{path} is a log of run {run!r}, not {config.run_id!r}")
+                    if logged.run_id != config.run_id:
+                        raise ResumeError(
+                            f"{path} is a log of run {logged.run_id!r}, not {config.run_id!r}"
+                        )
+                    differs = config_difference(config, logged, "the log's")
+                    if differs:  # a changed run.json: the log is of another run
+                        raise ResumeError(
+                            f"refused: --config is not the configuration of the log it "
+                            f"continues ({path}): {differs}"
+                        )
                     return
         except RecoverError as exc:
             raise ResumeError(str(exc)) from None
