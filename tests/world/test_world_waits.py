@@ -1,5 +1,7 @@
 """Every wait of the world node has a deadline (real processes on loopback)."""
 
+import threading
+
 import pytest
 from worldproc import WorldProcs
 
@@ -12,6 +14,12 @@ from bus.shell import open_when_ready
 pytestmark = pytest.mark.processes
 
 
+def report_until(session, cfg: RunConfig, done: threading.Event) -> None:
+    """A stuck recorder's flushed report, every 0.25 s until ``done``."""
+    while not done.wait(0.25):
+        session.put(keys.recorder_flushed(cfg.run_id), Flushed(k=-1).encode())
+
+
 def test_a_recorder_whose_flushed_step_stands_still_fails_the_run(tmp_path):
     """A recorder that is there (its token) but never flushes past step -1: the world waits
     at its recorder lead for --recorder-timeout, then fails the run as for a lost one."""
@@ -21,12 +29,21 @@ def test_a_recorder_whose_flushed_step_stands_still_fails_the_run(tmp_path):
         with open_when_ready(spoke_config(p.port), 10.0) as session:
             token = session.liveliness().declare_token(keys.recorder_token(cfg.run_id))
             p.start_agents()
-            p.wait_line(lambda line: line == "ready")
-            session.put(keys.recorder_flushed(cfg.run_id), Flushed(k=-1).encode())
+            # the world starts at the recorder's first report; as a recorder does, repeat
+            # it (the world's subscriber may not be there yet), never past step -1
+            ready = threading.Event()
+            reporter = threading.Thread(target=report_until, args=(session, cfg, ready))
+            reporter.start()
+            try:
+                p.wait_line(lambda line: line == "ready")
+            finally:
+                ready.set()
+                reporter.join()
             summary = p.summary(timeout=30.0)
             token.undeclare()
         assert p.wait_world() == 3, p.world_err()
-        assert summary["outcome"] == "recorder-lost" and summary["steps"] >= 11, summary
+        # steps 0-9 run: the lead (10) counts from the step before the recorder came (-1)
+        assert summary["outcome"] == "recorder-lost" and summary["steps"] == 10, summary
         assert "recorder stuck, no flush past step -1 in 2 s: run failed" in p.world_err()
     finally:
         p.close()
