@@ -116,7 +116,7 @@ def run_inproc(
     steps_done = 0
     interrupted = False
     step_seconds: list[float] = []
-    views = Tap(ViewBuilder(config), live) if viewing or live is not None else None
+    views = Tap(ViewBuilder(config), live, log=viewing) if viewing or live is not None else None
     with LogWriter(out, config, views=views) as log, _StopRequests() as stop:
         log.write(keys.world_run(run), 0, config.encode())  # as the world publishes it
         log.write(event_key, 0, Event(kind="run-start", k=0, detail="inproc").encode())

@@ -30,7 +30,7 @@ from bus.runconfig import (
     RunConfig,
 )
 from deploy.runid import MAX_RUN_ID, RunIdError, check_run_id, logs_dir
-from recorder.checks import ALWAYS_RECORDED, DATA_KINDS
+from recorder.checks import ALWAYS_RECORDED, RECORDABLE, VIEWING
 
 RUNS_DIR = Path("runs")
 MAX_SWARM_AGENTS = 200  # OS processes: about 30 MB and 0.1 ms of CPU a step each
@@ -291,9 +291,9 @@ def add_swarm_options(parser: argparse.ArgumentParser) -> None:
         "--record",
         default=None,
         metavar="KINDS",
-        help=f"record only these key kinds, a comma list of {','.join(DATA_KINDS)}; "
-        f"{', '.join(sorted(ALWAYS_RECORDED))} are always kept, d(s) needs telemetry too "
-        "(default: everything)",
+        help=f"record only these key kinds, a comma list of {','.join(RECORDABLE)} "
+        f"({VIEWING}: the Foxglove viewing channels); {', '.join(sorted(ALWAYS_RECORDED))} are "
+        "always kept, d(s) needs telemetry too (default: everything)",
     )
 
 
@@ -410,14 +410,14 @@ def restart_kinds(parser: argparse.ArgumentParser, values: list[str]) -> frozens
 
 
 def record_kinds(parser: argparse.ArgumentParser, text: str | None) -> tuple[str, ...] | None:
-    """The recorder's --record kinds (recorder.checks.DATA_KINDS), checked here so that a bad
+    """The recorder's --record kinds (recorder.checks.RECORDABLE), checked here so that a bad
     one stops the run before anything starts."""
     if text is None:
         return None
     kinds = tuple(dict.fromkeys(k.strip() for k in text.split(",") if k.strip()))
-    unknown = [k for k in kinds if k not in DATA_KINDS]
+    unknown = [k for k in kinds if k not in RECORDABLE]
     if not kinds or unknown:
-        fail(parser, f"--record {text!r}: a comma list of {', '.join(DATA_KINDS)}")
+        fail(parser, f"--record {text!r}: a comma list of {', '.join(RECORDABLE)}")
     return kinds
 
 

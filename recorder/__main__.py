@@ -19,7 +19,7 @@ from bus.cli import add_bus_options, bus_config, config_option  # noqa: E402
 from bus.keys import KINDS  # noqa: E402
 from bus.shell import log, run_node  # noqa: E402
 from bus.signing import SigningError, secret_from_env  # noqa: E402
-from recorder.checks import ALWAYS_RECORDED, DATA_KINDS  # noqa: E402
+from recorder.checks import ALWAYS_RECORDED, RECORDABLE, VIEWING  # noqa: E402
 from recorder.node import RecorderNodeConfig, main  # noqa: E402
 from recorder.resume import previous_path  # noqa: E402
 from recorder.view import add_view_option  # noqa: E402
@@ -28,12 +28,12 @@ from recorder.view import add_view_option  # noqa: E402
 def record_option(parser: argparse.ArgumentParser, text: str | None) -> frozenset[str]:
     """The kinds of --record KINDS (comma list), or exit 2 naming the one that is not."""
     if text is None:
-        return frozenset(DATA_KINDS)
+        return frozenset(RECORDABLE)
     kinds = {k.strip() for k in text.split(",") if k.strip()}
     for kind in sorted(kinds):
-        if kind not in DATA_KINDS:
+        if kind not in RECORDABLE:
             what = "a liveliness token, not a channel" if kind in KINDS else "not a key kind"
-            parser.error(f"--record: {kind!r} is {what}; choose from {', '.join(DATA_KINDS)}")
+            parser.error(f"--record: {kind!r} is {what}; choose from {', '.join(RECORDABLE)}")
     if not kinds:
         parser.error("--record: name at least one kind")
     return frozenset(kinds)
@@ -55,7 +55,8 @@ def parse(argv: list[str] | None = None) -> RecorderNodeConfig:
         "--record",
         metavar="KINDS",
         default=None,
-        help=f"comma list of the channels to log, of {', '.join(DATA_KINDS)} (default: all); "
+        help=f"comma list of the channels to log, of {', '.join(RECORDABLE)} (default: all; "
+        f"{VIEWING}: Foxglove's /scene, /events, /metrics); "
         f"{', '.join(sorted(ALWAYS_RECORDED))} are always logged",
     )
     parser.add_argument(

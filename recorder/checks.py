@@ -29,6 +29,8 @@ from bus.signing import Signer
 DATA_KINDS = ("sensor", "cmd", "telemetry", "state", "run", "event", "pose", "cmd_vel")
 # kept whatever --record says: the positions, the run's configuration and what happened
 ALWAYS_RECORDED = frozenset({"state", "run", "event"})
+VIEWING = "viewing"  # --record's name for the viewing channels (recorder.foxglove), no key kind
+RECORDABLE = (*DATA_KINDS, VIEWING)  # what --record may name
 AGENT_EVENT_KINDS = frozenset({"agent-drops"})
 OWN_EVENT_KINDS = frozenset({"recorder-drops", "recorder-segment"})  # never on the bus
 WORLD_EVENT_KINDS = frozenset(EVENT_KINDS) - AGENT_EVENT_KINDS - OWN_EVENT_KINDS

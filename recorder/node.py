@@ -31,7 +31,7 @@ from bus.session import BusConfig, SessionError
 from bus.shell import log, open_when_ready
 from bus.signing import Signer
 from bus.stopflag import StopFlag
-from recorder.checks import ALWAYS_RECORDED, DATA_KINDS
+from recorder.checks import ALWAYS_RECORDED, RECORDABLE, VIEWING
 from recorder.core import Recorder
 from recorder.foxglove import ViewBuilder
 from recorder.resume import ResumeError, open_log
@@ -62,7 +62,7 @@ class RecorderNodeConfig:
     hold: float = 0.1  # lockstep: seconds a step stays open after a later state came
     quiet_after_end: float = 0.3  # seconds of silence after a trusted run-end
     wait: float = 30.0  # seconds to wait for the hub and the world
-    record: frozenset[str] = frozenset(DATA_KINDS)
+    record: frozenset[str] = frozenset(RECORDABLE)  # key kinds, and VIEWING: the viewing channels
     resume: bool = False
     secret: bytes | None = None
     view: int | None = None  # serve the viewing channels live on this port
@@ -76,7 +76,7 @@ def main(cfg: RecorderNodeConfig) -> int:
     signer = Signer(cfg.secret) if cfg.secret is not None else None
     if signer is None:
         log(NAME, "no world secret: world messages are trusted as they come")
-    left_out = sorted(set(DATA_KINDS) - cfg.record - ALWAYS_RECORDED)
+    left_out = sorted(set(RECORDABLE) - cfg.record - ALWAYS_RECORDED)
     if left_out:
         log(NAME, f"leaving out {', '.join(left_out)}")
         if "telemetry" in left_out:
@@ -88,7 +88,10 @@ def main(cfg: RecorderNodeConfig) -> int:
     with session, contextlib.ExitStack() as stack:
         try:
             live = None if cfg.view is None else stack.enter_context(LiveView(cfg.view))
-            views = Tap(ViewBuilder(cfg.run_config), live)
+            logged = VIEWING in cfg.record
+            views = None
+            if logged or live is not None:
+                views = Tap(ViewBuilder(cfg.run_config), live, log=logged)
             writer, last_k = open_log(cfg.out, cfg.run_config, cfg.resume, views)
         except (ResumeError, FileExistsError, ViewError) as exc:
             log(NAME, str(exc))

@@ -170,15 +170,18 @@ class Tap:
         live: LiveView | None = None,
         scene_hz: float = LIVE_SCENE_HZ,
         clock: Callable[[], float] = time.monotonic,
+        log: bool = True,
     ) -> None:
+        """``log`` False: the viewing messages go live only, none to the log."""
         self.builder = builder
+        self.log = log
         self.live = live
         self.period = 1.0 / scene_hz
         self.clock = clock
         self.last_scene = -math.inf
         self.held: ViewMessage | None = None
         self.topics = builder.topics  # the topics whose messages can make anything
-        if live is None:  # nothing to publish: the builder's own take, one call less a message
+        if live is None and log:  # nothing to publish: the builder's own take, one call less
             self.take = builder.take
 
     def _publish(self, messages: list[ViewMessage]) -> list[ViewMessage]:
@@ -192,7 +195,7 @@ class Tap:
                         continue
                     self.last_scene, self.held = now, None
                 live.publish(m.topic, m.log_time, m.data)
-        return messages
+        return messages if self.log else []
 
     def take(self, topic: str, log_time: int, payload: bytes) -> list[ViewMessage]:
         return self._publish(self.builder.take(topic, log_time, payload))

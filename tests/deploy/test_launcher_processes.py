@@ -239,6 +239,7 @@ def test_record_leaves_out_the_kinds_not_asked_for(tmp_path):
     topics = {m.topic for m in log.messages}
     assert keys.telemetry(run, 0) in topics and keys.world_state(run) in topics
     assert keys.cmd(run, 0) not in topics and keys.sensor(run, 0) not in topics
+    assert "/scene" not in topics  # the viewing channels only with --record ...,viewing
 
 
 def test_two_signals_during_shutdown_are_a_clean_stop(tmp_path):

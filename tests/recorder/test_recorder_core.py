@@ -21,7 +21,7 @@ from bus.messages import Command, Event, Sensor, Telemetry, WorldState, pack, un
 from bus.runconfig import RunConfig
 from bus.signing import Signer, new_secret
 from recorder.__main__ import parse, record_option
-from recorder.checks import QUARANTINE_BURST, QUARANTINE_RATE
+from recorder.checks import QUARANTINE_BURST, QUARANTINE_RATE, VIEWING
 from recorder.core import Recorder
 from recorder.log import LogWriter, quarantine_topic, read_log
 from recorder.resume import ResumeError, open_log, previous_path
@@ -257,6 +257,8 @@ def test_record_leaves_out_the_other_channels(tmp_path):
 def test_record_option_names_a_bad_kind():
     with pytest.raises(SystemExit):
         parse(["--config", "x.json", "--out", "x.mcap", "--record", "cmd,agent_token"])
+    assert record_option(None, "cmd, viewing") == {"cmd", VIEWING}
+    assert VIEWING in record_option(None, None)  # by default: everything
 
 
 def test_an_existing_out_is_refused(tmp_path, capsys):

@@ -116,6 +116,23 @@ def test_an_in_process_run_serves_its_scenes_live(tmp_path):
         assert scene.SerializeToString() == logged[log_time]
 
 
+def test_a_run_without_viewing_channels_in_its_log_still_serves_them_live(tmp_path):
+    config = RunConfig(run_id="live", n_agents=3, steps=3000)
+    with LiveView(0) as live:
+        connected, result = threading.Event(), {}
+        client = threading.Thread(
+            target=lambda: result.setdefault("got", scenes(live.url, 3, 60, connected))
+        )
+        client.start()
+        assert connected.wait(30), "the client did not connect"
+        run_inproc(config, tmp_path / "live.mcap", live=live, viewing=False)
+        client.join(60)
+    check_increasing(result["got"], 3)
+    assert len(result["got"]) == 3
+    topics = {m.topic for m in read_log(tmp_path / "live.mcap").messages}
+    assert not topics & {SCENE_TOPIC, "/events", "/metrics"} and topics
+
+
 def test_a_busy_port_is_refused_before_anything_starts(tmp_path, capsys):
     with LiveView(0) as live:
         port = live.port
