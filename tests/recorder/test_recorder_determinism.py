@@ -61,7 +61,7 @@ def test_two_lockstep_runs_log_the_same_file(tmp_path, links):
     assert masked(log_a) == masked(log_b)
     start, chunks = last_chunk_start(a)
     assert (start, chunks) == last_chunk_start(b)
-    assert chunks == 3  # flushed at steps 100 and 200: whole blocks of steps
+    assert chunks == 4  # step 0 at once, then whole blocks: steps 1-99, 100-199, 200-250
     assert hashlib.sha256(a.read_bytes()).digest() == hashlib.sha256(b.read_bytes()).digest()
 
     # the log time of every message is the emulated time of its step

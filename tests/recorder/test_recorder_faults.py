@@ -21,6 +21,7 @@ from bus.session import spoke_config
 from bus.shell import open_when_ready
 from bus.signing import new_secret
 from recorder.checks import QUARANTINE_BURST, QUARANTINE_RATE
+from recorder.errors import LogError
 from recorder.log import quarantine_topic, read_log
 
 pytestmark = pytest.mark.processes
@@ -33,7 +34,11 @@ def summarised(path: Path):
 
 
 def started_recording(out: Path) -> bool:
-    return out.exists() and out.stat().st_size > 4096  # a first block of steps is flushed
+    """Steps 0-99 are on file (the header and step 0 are there from the start)."""
+    try:
+        return len(read_log(out).states()) >= 100
+    except LogError:  # not there yet
+        return False
 
 
 def long_run(tmp_path, run_id, secret=None, **kw):
