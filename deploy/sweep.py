@@ -37,9 +37,9 @@ from typing import Any
 from tqdm import tqdm
 
 from agents.errors import AgentsError
+from agents.runconfig import RunConfig
 from agents.shapes import shape_from_spec
 from bus.errors import BusError
-from bus.runconfig import RunConfig
 from deploy.options import MAX_ALPHA
 from deploy.paper import PaperError
 from deploy.paper.experiments import METHOD2_BETA, STEPS, Setting
