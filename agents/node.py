@@ -18,7 +18,7 @@ import resource
 import threading
 import time
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import zenoh
 
@@ -30,7 +30,7 @@ from bus.callbacks import direct
 from bus.errors import MessageError
 from bus.messages import Event, Sensor
 from bus.runconfig import RunConfig
-from bus.session import BusConfig
+from bus.session import BusConfig, node_zid
 from bus.shell import DropCounts, fetch_run_config, log, open_when_ready, reliable_publisher
 from bus.stopflag import StopFlag
 
@@ -163,7 +163,8 @@ def main(cfg: AgentNodeConfig) -> int:
     def waiting(text: str) -> None:
         log(name, text)
 
-    with open_when_ready(cfg.bus, cfg.wait, stop, on_wait=waiting) as session:
+    bus = replace(cfg.bus, zid=node_zid(cfg.run, f"agent-{cfg.agent}"))
+    with open_when_ready(bus, cfg.wait, stop, on_wait=waiting) as session:
         run_config = cfg.run_config or fetch_run_config(
             session, cfg.run, cfg.wait, stop, on_wait=waiting
         )

@@ -8,6 +8,7 @@ is the hub (``hub_config``), agents and the recorder are spokes (``spoke_config`
 
 from __future__ import annotations
 
+import hashlib
 import json
 import re
 import socket
@@ -25,14 +26,16 @@ from bus.errors import BusError
 #: then leave in one write once its callback returns. Its callbacks must then never
 #: block on a full tx queue (an agent puts two small messages a reading). The hub keeps
 #: a tx thread: its rx blocks when a slow recorder's queue is full, and with tx on the
-#: same thread nothing would drain it (the swarm froze and Zenoh closed the links).
+#: same thread nothing would drain it (the swarm froze and Zenoh closed the links). It has
+#: two app threads: with one, a client that stops reading its link (docs/architecture.md,
+#: Isolation) held every step until its lease expired, 10 s (measured, zenoh 1.10.2).
 SPOKE_RUNTIME = (
     "(rx:(handover:app),net:(handover:app),acc:(handover:app),"
     "app:(worker_threads:1),tx:(handover:app))"
 )
 HUB_RUNTIME = (
     "(rx:(handover:app),net:(handover:app),acc:(handover:app),"
-    "app:(worker_threads:1),tx:(worker_threads:1))"
+    "app:(worker_threads:2),tx:(worker_threads:1))"
 )
 
 MODES = ("peer", "client")
@@ -41,6 +44,20 @@ IP_PROTOCOLS = frozenset({"tcp", "udp", "tls", "quic", "ws"})
 PATH_PROTOCOLS = frozenset({"unixsock-stream", "unixpipe", "serial"})
 
 _HOST_PORT_RE = re.compile(r"(?P<host>\[[0-9A-Fa-f:.%a-zA-Z]+\]|[A-Za-z0-9_.-]+):(?P<port>[0-9]+)")
+
+
+#: the most one message into the hub may be (bytes, after Zenoh reassembles its fragments):
+#: the run's own messages are under 64 KiB; a larger one is dropped by Zenoh on arrival
+MAX_MESSAGE_BYTES = 1 << 20
+_ZID_RE = re.compile(r"[0-9a-f]{1,32}")
+#: every message kind Zenoh's access control knows
+ACL_MESSAGES = (
+    "put", "delete", "declare_subscriber", "query", "reply", "declare_queryable",
+    "liveliness_token", "liveliness_query", "declare_liveliness_subscriber",
+)  # fmt: skip
+#: what a client that is none of the run's nodes may send into the hub
+OUTSIDER_MESSAGES = ("declare_subscriber", "query", "declare_liveliness_subscriber",
+                     "liveliness_query")  # fmt: skip
 
 
 class BusConfigError(BusError, ValueError):
@@ -108,6 +125,91 @@ def _endpoints(field: str, value: object, *, listening: bool) -> tuple[str, ...]
     return tuple(out)
 
 
+def node_zid(run: str, node: str) -> str:
+    """The Zenoh id of the run's node ``node`` ("world", "recorder", "agent-3"): a function
+    of the run id and the node's name, so that the hub knows its nodes from every other
+    client of the bus (docs/architecture.md, Isolation). Zenoh admits one session per id:
+    a second process claiming a node's name is refused while the first is connected."""
+    digest = hashlib.blake2b(f"cp-node/v1/{run}/{node}".encode(), digest_size=15).hexdigest()
+    return "c9" + digest
+
+
+@dataclass(frozen=True)
+class Guard:
+    """What the hub does for its nodes against every other client (docs/architecture.md,
+    Isolation): messages to an outsider are dropped when its link is full (the nodes'
+    are never); an outsider may subscribe and query, but put only on ``open_puts`` (the
+    real rovers' poses); no message in is larger than ``max_message`` bytes."""
+
+    nodes: tuple[str, ...]  # the Zenoh ids of the run's nodes (node_zid)
+    open_puts: tuple[str, ...] = ()  # key expressions any client may put on
+    max_message: int = MAX_MESSAGE_BYTES
+    admission: bool = True  # False: keep the access control of the Zenoh config file
+
+    def __post_init__(self) -> None:
+        for field in ("nodes", "open_puts"):
+            value = getattr(self, field)
+            if isinstance(value, str) or not isinstance(value, Sequence):
+                raise BusConfigError(f"{field} must be a sequence of strings, got {value!r}")
+            object.__setattr__(self, field, tuple(value))
+        if not self.nodes or not all(
+            isinstance(z, str) and _ZID_RE.fullmatch(z) for z in self.nodes
+        ):
+            raise BusConfigError(f"nodes must be Zenoh ids (hex), got {self.nodes!r}")
+        if not all(isinstance(k, str) and k for k in self.open_puts):
+            raise BusConfigError(f"open_puts must be key expressions, got {self.open_puts!r}")
+        if (
+            isinstance(self.max_message, bool)
+            or not isinstance(self.max_message, int)
+            or not (1 << 16 <= self.max_message <= 1 << 30)
+        ):
+            raise BusConfigError(
+                f"max_message must be bytes in [2**16, 2**30], got {self.max_message!r}"
+            )
+
+    def entries(self) -> list[tuple[str, str]]:
+        """The Zenoh settings: QoS overwrites on egress (every client: drop when full; the
+        nodes: block, applied after), access control, the largest message."""
+        nodes = list(self.nodes)
+        publications = ["put", "delete"]
+        qos = [
+            {"id": "outsiders-drop", "messages": publications, "flows": ["egress"],
+             "overwrite": {"congestion_control": "drop"}},
+            {"id": "nodes-block", "zids": nodes, "messages": publications, "flows": ["egress"],
+             "overwrite": {"congestion_control": "block"}},
+        ]  # fmt: skip
+        rules = [
+            {"id": "nodes", "messages": list(ACL_MESSAGES), "flows": ["ingress", "egress"],
+             "permission": "allow", "key_exprs": ["**"]},
+            {"id": "to-anyone", "messages": list(ACL_MESSAGES), "flows": ["egress"],
+             "permission": "allow", "key_exprs": ["**"]},
+            {"id": "from-anyone", "messages": list(OUTSIDER_MESSAGES), "flows": ["ingress"],
+             "permission": "allow", "key_exprs": ["**"]},
+        ]  # fmt: skip
+        anyone = ["to-anyone", "from-anyone"]
+        if self.open_puts:
+            rules.append({"id": "open-puts", "messages": ["put"], "flows": ["ingress"],
+                          "permission": "allow", "key_exprs": list(self.open_puts)})  # fmt: skip
+            anyone.append("open-puts")
+        acl = {
+            "enabled": True,
+            "default_permission": "deny",
+            "rules": rules,
+            "subjects": [{"id": "nodes", "zids": nodes}, {"id": "anyone"}],
+            "policies": [
+                {"rules": ["nodes"], "subjects": ["nodes"]},
+                {"rules": anyone, "subjects": ["anyone"]},
+            ],
+        }
+        return [
+            ("qos/network", json.dumps(qos)),
+            *([("access_control", json.dumps(acl))] if self.admission else []),
+            ("transport/link/rx/max_message_size", json.dumps(self.max_message)),
+            # a put to a full outsider's link is dropped at once, not after 1 ms
+            ("transport/link/tx/queue/congestion_control/drop/wait_before_drop", "1000"),
+        ]
+
+
 @dataclass(frozen=True)
 class BusConfig:
     """How to open a Zenoh session.
@@ -129,6 +231,8 @@ class BusConfig:
     # autotuning the recorder's link, busy in bursts, hit zero TCP windows, each of which
     # stalled the whole swarm.
     tcp_buffer: int | None = TCP_BUFFER_BYTES
+    zid: str | None = None  # the session's Zenoh id (node_zid); None: a random one
+    guard: Guard | None = None  # a hub's protection of its nodes (Guard)
 
     def __post_init__(self) -> None:
         if self.mode not in MODES:
@@ -153,6 +257,12 @@ class BusConfig:
             raise BusConfigError(
                 f"tcp_buffer must be None or bytes in [4096, 2**30], got {self.tcp_buffer!r}"
             )
+        if self.zid is not None and not (
+            isinstance(self.zid, str) and _ZID_RE.fullmatch(self.zid) and self.zid.strip("0")
+        ):
+            raise BusConfigError(f"zid must be 1 to 32 lowercase hex digits, got {self.zid!r}")
+        if self.guard is not None and not isinstance(self.guard, Guard):
+            raise BusConfigError(f"guard must be a Guard or None, got {self.guard!r}")
         if (
             self.mode == "client"
             and not self.connect
@@ -183,6 +293,10 @@ def config_entries(cfg: BusConfig) -> list[tuple[str, str]]:
         entries.append(("listen/endpoints", json.dumps(list(cfg.listen))))
     if not on_file or cfg.connect:
         entries.append(("connect/endpoints", json.dumps(list(cfg.connect))))
+    if cfg.zid is not None:
+        entries.append(("id", json.dumps(cfg.zid)))
+    if cfg.guard is not None:
+        entries.extend(cfg.guard.entries())
     return entries
 
 

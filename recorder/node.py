@@ -19,7 +19,7 @@ from __future__ import annotations
 
 import contextlib
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import zenoh
@@ -27,7 +27,7 @@ import zenoh
 from bus import keys
 from bus.messages import Flushed
 from bus.runconfig import RunConfig
-from bus.session import BusConfig, SessionError
+from bus.session import BusConfig, SessionError, node_zid
 from bus.shell import log, open_when_ready
 from bus.signing import Signer
 from bus.stopflag import StopFlag
@@ -109,9 +109,10 @@ def main(cfg: RecorderNodeConfig) -> int:
 def _open_session(cfg: RecorderNodeConfig, stop: StopFlag) -> zenoh.Session | None:
     """The session, once the hub listens (at most ``cfg.wait``); None if stopped first."""
     deadline = time.monotonic() + cfg.wait
+    bus = replace(cfg.bus, zid=node_zid(cfg.run_config.run_id, NAME))
     while True:
         try:
-            return open_when_ready(cfg.bus, 0.0)  # one try
+            return open_when_ready(bus, 0.0)  # one try
         except SessionError:
             if time.monotonic() >= deadline:
                 raise

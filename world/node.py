@@ -28,7 +28,7 @@ import signal
 import sys
 import threading
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import zenoh
 
@@ -37,7 +37,7 @@ from bus.callbacks import direct
 from bus.errors import BusError, MessageError
 from bus.messages import CmdVel, Command, Event, Flushed
 from bus.runconfig import RunConfig
-from bus.session import BusConfig, open_session
+from bus.session import BusConfig, Guard, node_zid, open_session
 from bus.shell import log, reliable_publisher
 from bus.signing import Signer, secret_from_env
 from bus.stopflag import StopFlag
@@ -763,10 +763,30 @@ class WorldNode:
                 self.inbox.changed.wait(deadline - time.monotonic())
 
 
+def node_bus(cfg: WorldNodeConfig) -> BusConfig:
+    """The world's session: its node id and, where it is the hub (it listens), the Guard of
+    the run's nodes against every other client (docs/architecture.md, Isolation)."""
+    config, bus = cfg.run_config, cfg.bus
+    run = config.run_id
+    bus = replace(bus, zid=node_zid(run, "world"))
+    if not bus.listen:
+        return bus
+    nodes = [
+        node_zid(run, "recorder"),
+        *(node_zid(run, f"agent-{i}") for i in range(config.n_agents)),
+    ]
+    guard = Guard(
+        nodes=tuple(nodes),
+        open_puts=tuple(keys.pose(run, i) for i in config.robots),
+        admission=bus.config_file is None,  # a Zenoh config file keeps its access control
+    )
+    return replace(bus, guard=guard)
+
+
 def main(cfg: WorldNodeConfig) -> int:
     stop = StopFlag.install()
     run = cfg.run_config.run_id
-    with open_session(cfg.bus) as session:
+    with open_session(node_bus(cfg)) as session:
         node = WorldNode(cfg, session, stop)
         inbox = node.inbox
         queryable = session.declare_queryable(keys.world_run(run), node.reply_run)

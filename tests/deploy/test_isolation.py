@@ -1,0 +1,63 @@
+"""A run beside clients of its bus that are none of its nodes (docs/architecture.md,
+Isolation): listeners that stop reading, floods, giant messages. Each intruder is a real
+Python Zenoh client process (intruder.py) on the world's endpoint; each run is a 5-agent
+lockstep swarm that must end exit 0 with the in-process run's log."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+from test_swarm import assert_matches_inproc
+
+from bus.runconfig import RunConfig
+from bus.session import free_tcp_port
+from deploy.swarm import SwarmOptions, run_swarm
+from recorder.log import read_log
+
+pytestmark = pytest.mark.processes
+
+INTRUDER = Path(__file__).with_name("intruder.py")
+
+
+def run_beside(tmp_path, *intruders, steps=3000, seconds=12.0, rate=100_000.0):
+    """A 5-agent lockstep run (run id ``t``) with ``intruders`` (intruder.py modes) on its
+    bus; the run's config, result, its log and what each intruder printed."""
+    config = RunConfig(run_id="t", n_agents=5, method=2, steps=steps, seed=3)
+    port = free_tcp_port()
+    procs = [
+        subprocess.Popen(
+            [sys.executable, str(INTRUDER), mode, str(port), "t", str(seconds), str(rate)],
+            stdout=subprocess.PIPE,
+            text=True,
+        )  # fmt: skip
+        for mode in intruders
+    ]
+    try:
+        options = SwarmOptions(endpoint=f"tcp/127.0.0.1:{port}", progress=False)
+        result = run_swarm(config, tmp_path / "run.mcap", options)
+    finally:
+        for proc in procs:
+            proc.kill()
+    said = [proc.communicate()[0].split() for proc in procs]
+    return config, result, read_log(tmp_path / "run.mcap"), said
+
+
+def assert_clean(tmp_path, config, result, log):
+    world_log = (result.logs / "world.log").read_text()
+    assert result.world_status == 0, world_log
+    assert set(result.statuses.values()) == {0}, result.statuses
+    assert result.summary["lost"] == [] and result.summary["outcome"] == "complete"
+    assert_matches_inproc(tmp_path, config, log)
+
+
+def test_listeners_that_stop_reading_cost_the_run_nothing(tmp_path):
+    """Stuck 30 s in its callback, reading one sample a second, never reading its channel:
+    three such clients on swarm/** at once. Before the Guard one alone stalled a step
+    for 5-10 s and lost agents from about step 2,000 of this run."""
+    config, result, log, said = run_beside(tmp_path, "stuck", "slow", "deaf", seconds=60)
+    assert said[0][:2] == ["connected", "stuck"], said
+    assert all(s[:1] == ["connected"] for s in said), said
+    assert_clean(tmp_path, config, result, log)
