@@ -19,8 +19,8 @@ from pathlib import Path
 from bus.runconfig import RunConfig
 from bus.session import free_tcp_port
 from deploy.inproc import run_inproc
-from deploy.swarm import SwarmOptions, run_swarm
 from deploy.summary import RunReport, outcome
+from deploy.swarm import SwarmOptions, run_swarm
 from recorder.log import read_log
 
 INTRUDER = Path(__file__).resolve().parents[1] / "tests" / "deploy" / "intruder.py"
@@ -69,8 +69,10 @@ def main() -> None:
             s.encode() for s in read_log(Path(tmp) / "inproc.mcap").states()
         ]
         summary = result.summary or {}
-        report = RunReport(n_agents=5, planned=args.steps, log=str(out), world=summary,
-                           world_status=result.world_status, log_complete=result.log_complete)  # fmt: skip
+        report = RunReport(
+            n_agents=5, planned=args.steps, log=str(out), world=summary,
+            world_status=result.world_status, log_complete=result.log_complete,
+        )  # fmt: skip
         print(
             f"{args.mode}: status {outcome(report).status} ({outcome(report).headline}), "
             f"wall {wall:.1f} s, run {summary.get('run_seconds', 0):.2f} s, "

@@ -22,7 +22,7 @@ pytestmark = pytest.mark.processes
 INTRUDER = Path(__file__).with_name("intruder.py")
 
 
-def run_beside(tmp_path, *intruders, steps=3000, seconds=12.0, rate=100_000.0):
+def run_beside(tmp_path, *intruders, steps=4000, seconds=12.0, rate=100_000.0):
     """A 5-agent lockstep run (run id ``t``) with ``intruders`` (intruder.py modes) on its
     bus; the run's config, result, its log and what each intruder printed."""
     config = RunConfig(run_id="t", n_agents=5, method=2, steps=steps, seed=3)
@@ -50,6 +50,8 @@ def assert_clean(tmp_path, config, result, log):
     assert result.world_status == 0, world_log
     assert set(result.statuses.values()) == {0}, result.statuses
     assert result.summary["lost"] == [] and result.summary["outcome"] == "complete"
+    # Zenoh gives up on a blocked link after 5 s: a stall shows as a step of 5 s or more
+    assert result.summary["step_ms"]["max"] < 3000, result.summary["step_ms"]
     assert_matches_inproc(tmp_path, config, log)
 
 
@@ -61,3 +63,15 @@ def test_listeners_that_stop_reading_cost_the_run_nothing(tmp_path):
     assert said[0][:2] == ["connected", "stuck"], said
     assert all(s[:1] == ["connected"] for s in said), said
     assert_clean(tmp_path, config, result, log)
+
+
+def test_floods_and_giant_messages_cost_the_flooder(tmp_path):
+    """Small msgpack maps as fast as one client can put them (asked 100,000 a second, for
+    5 s; the 12 s case by hand: docs/architecture.md) on a key no node uses and on agent
+    0's cmd key, and 30 messages of 10 MB, at once: refused where they enter the hub.
+    Before the Guard the cmd flood alone changed the run's states."""
+    config, result, log, said = run_beside(tmp_path, "flood-key", "flood-cmd", "giant", seconds=5.0)
+    sent = [int(s[-1]) for s in said if s[-2:-1] == ["sent"]]
+    assert len(sent) == 3 and min(sent[:2]) > 50_000 and sent[2] == 30, said
+    assert_clean(tmp_path, config, result, log)
+    assert result.summary["rejected"] == {}  # none of it reached the world
