@@ -55,6 +55,61 @@ class AgentNodeConfig:
 # followed the same way, so that a forged first reading cannot make the agent deaf.
 STEP_WINDOW = 100
 REPORT_EVERY = 1.0  # seconds: agent-drops events at most this often while drops come
+EXIT_DONE, EXIT_NO_WORLD = 0, 3  # the run ended (or a stop came); the world was lost
+
+
+class WorldWatch:
+    """What the agent knows of the world: its liveliness token and its ``run-end`` event.
+
+    A token that goes after ``run-end`` is the run's end. One that goes before it is a lost
+    link (a frozen or unreachable world, a lease that expired): Zenoh reconnects by
+    itself, and the agent waits for the token to come back, at most ``wait`` seconds,
+    before it gives up (EXIT_NO_WORLD). Pure: the node calls it with the time."""
+
+    def __init__(self) -> None:
+        self.seen = False  # the token was there once
+        self.ended = False  # run-end came
+        self.gone_at: float | None = None  # the token went before run-end, at this time
+        self._lock = threading.Lock()
+
+    def token(self, present: bool, now: float) -> str | None:
+        """The token came (``present``) or went: "end" when it went after run-end, "gone"
+        before it, "back" when it came back after that."""
+        with self._lock:
+            if present:
+                back = self.gone_at is not None
+                self.seen, self.gone_at = True, None
+                return "back" if back else None
+            if self.seen and self.gone_at is None:
+                self.gone_at = now
+                return "end" if self.ended else "gone"
+            return None
+
+    def on_event(self, sample: zenoh.Sample) -> None:
+        try:
+            kind = Event.decode(sample.payload.to_bytes()).kind
+        except MessageError:
+            return
+        if kind == "run-end":
+            with self._lock:
+                self.ended = True
+
+    def verdict(self, now: float, start: float, wait: float) -> tuple[int, str] | None:
+        """None while the agent goes on; else its exit status and why it stops."""
+        with self._lock:
+            if not self.seen:
+                if now - start > wait:
+                    return EXIT_NO_WORLD, f"no world within {wait:g} s"
+                return None
+            if self.gone_at is None:
+                return None
+            if self.ended:
+                return EXIT_DONE, "the run has ended: stopping"
+            if now - self.gone_at > wait:
+                return EXIT_NO_WORLD, (
+                    f"the world's token stayed away {wait:g} s before its run-end: giving up"
+                )
+            return None
 
 
 class AgentLoop:
@@ -159,6 +214,7 @@ class AgentLoop:
 def main(cfg: AgentNodeConfig) -> int:
     name = f"agent {cfg.agent}"
     stop = StopFlag.install()
+    status = EXIT_DONE
 
     def waiting(text: str) -> None:
         log(name, text)
@@ -191,28 +247,33 @@ def main(cfg: AgentNodeConfig) -> int:
             reliable_publisher(session, keys.telemetry(cfg.run, cfg.agent)),
             report,
         )
-        world_seen = threading.Event()
+        world = WorldWatch()
 
         def on_world_token(sample: zenoh.Sample) -> None:
-            if sample.kind == zenoh.SampleKind.PUT:
-                world_seen.set()
-            elif world_seen.is_set():
-                log(name, "the world's liveliness token is gone: stopping")
-                stop.set()
+            change = world.token(sample.kind == zenoh.SampleKind.PUT, time.monotonic())
+            if change == "gone":
+                log(name, f"the world's liveliness token is gone before its run-end: waiting "
+                          f"up to {cfg.wait:g} s for it to come back")  # fmt: skip
+            elif change == "back":
+                log(name, "the world's liveliness token is back: going on")
 
         watch = session.liveliness().declare_subscriber(
             keys.world_token(cfg.run), on_world_token, history=True
         )
+        ends = session.declare_subscriber(keys.event(cfg.run), direct(world.on_event))
         sensor = session.declare_subscriber(keys.sensor(cfg.run, cfg.agent), direct(loop.on_sample))
         # declared last: whoever sees the token knows the subscriber is there
         token = session.liveliness().declare_token(keys.agent_token(cfg.run, cfg.agent))
         start = time.monotonic()
         while not stop.wait(0.2):
-            if not world_seen.is_set() and time.monotonic() - start > cfg.wait:
-                log(name, f"no world on {keys.world_token(cfg.run)} within {cfg.wait:g} s")
+            verdict = world.verdict(time.monotonic(), start, cfg.wait)
+            if verdict is not None:
+                status, text = verdict
+                log(name, text)
                 break
         sensor.undeclare()
         loop.final_report()
+        ends.undeclare()
         watch.undeclare()
         token.undeclare()
     log(
@@ -221,4 +282,4 @@ def main(cfg: AgentNodeConfig) -> int:
         f"cpu {time.process_time():.2f} s; "
         f"max rss {resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024:.1f} MB",
     )
-    return 0
+    return status

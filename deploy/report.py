@@ -67,13 +67,18 @@ def print_report(args, report: RunReport, extra: str, stop: SignalFlag) -> int:
         say(f"{result.headline}{at}: {report.n_agents} agents; log ({state}): {report.log}")
         return result.status
     say(f"{result.headline}: {report_lines.rate_line(report)}{extra}; log: {report.log}")
-    for line in (report_lines.tick_line(world), report_lines.links_line(world)):
+    lines = (
+        report_lines.losses_line(world),
+        report_lines.tick_line(world),
+        report_lines.links_line(world),
+    )
+    for line in lines:
         if line:
             say(line)
     say(report_lines.rejected_line(world, report.drops))
     if report.restarts:
         say(f"restarted: {', '.join(f'{n} {c}x' for n, c in sorted(report.restarts.items()))}")
-    if result.status == 0 and not args.no_eval:
+    if result.status in (0, report_lines.EXIT_LOST_AGENTS) and not args.no_eval:
         evaluate(args, Path(report.log), stop)
         if stop.signal is not None:
             return signal_status(stop.signal)

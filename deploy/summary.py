@@ -16,6 +16,9 @@ from typing import Any
 FORMED = 0.05  # d below 5 % of the formed shape's size: the rovers trace the shape
 STILL_FALLING = 0.10  # d fell by more than 10 % in the last period: more steps would help
 PAPER_FAST_ALPHA = 0.1  # the paper's faster gain (SPEC section 6, case 4)
+#: the launcher's exit status for a complete run in which the world lost an agent (for a
+#: while or for good): the log is whole, but the run is not the configuration's run
+EXIT_LOST_AGENTS = 3
 
 
 @dataclass(frozen=True)
@@ -93,7 +96,37 @@ def outcome(report: RunReport) -> Outcome:
         return Outcome(1, "failed: the log is incomplete (its writer did not finish it)")
     if report.world_status not in (None, 0):
         return Outcome(1, f"failed: the world ended with {describe_exit(report.world_status)}")
+    if losses(world):
+        return Outcome(EXIT_LOST_AGENTS, "done, with lost agents")
     return Outcome(0, "done")
+
+
+def losses(world: Mapping[str, Any]) -> list[Mapping[str, Any]]:
+    """The world's ``losses`` (every agent it lost, with the step), well-formed ones only;
+    an agent lost at the end that the list lacks (an older world) is added, at no step."""
+    out = [
+        loss
+        for loss in world.get("losses") or ()
+        if isinstance(loss, Mapping) and isinstance(loss.get("agent"), int)
+    ]
+    named = {loss["agent"] for loss in out}
+    lost = world.get("lost")
+    for agent in lost if isinstance(lost, list) else ():
+        if isinstance(agent, int) and agent not in named:
+            out.append({"agent": agent, "k": None, "kind": None, "rejoined": None})
+    return out
+
+
+def losses_line(world: Mapping[str, Any]) -> str | None:
+    """``lost agents: 2 at step 1800 (agent-lost), back at step 1830; ...``; None if none."""
+    parts = []
+    for loss in losses(world):
+        k, kind, back = loss.get("k"), loss.get("kind"), loss.get("rejoined")
+        text = f"{loss['agent']}" + (f" at step {k}" if isinstance(k, int) else "")
+        text += f" ({kind})" if isinstance(kind, str) else ""
+        text += f", back at step {back}" if isinstance(back, int) else ", not back"
+        parts.append(text)
+    return "lost agents: " + "; ".join(parts) if parts else None
 
 
 def rate_line(report: RunReport) -> str:

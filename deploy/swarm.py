@@ -326,22 +326,27 @@ class Run:
             self.swarm.log_files["world"].write(line)
 
     def check_children(self) -> str | None:
-        """Restart what died where asked; the failure that ends the run, if any. A process
-        that exits 0 has ended (the world's token went, or the run ended): not a death."""
+        """Restart what ended before the run where asked; the failure that ends the run, if
+        any. A recorder that exits 0 has ended (the world's token went): not a death; an
+        agent that exits 0 mid-run is restarted under ``--restart agents`` all the same."""
         if self.swarm.processes["world"].poll() is not None or self.result.summary is not None:
             return None
         for name, process in list(self.swarm.processes.items()):
             code = process.poll()
-            if name == "world" or name in self.dead or code in (None, 0):
+            if name == "world" or name in self.dead or code is None:
                 continue
-            self.result.died[name] = code
+            if code == 0 and not (name.startswith("agent-") and "agents" in self.options.restart):
+                continue
+            if code != 0:
+                self.result.died[name] = code
             kind = "recorder" if name == "recorder" else "agents"
             done = self.result.restarts.get(name, 0)
             how = describe_exit(code)
             if kind in self.options.restart and done < self.options.max_restarts:
                 self.result.restarts[name] = done + 1
                 self.swarm.restart(name)
-                self.note(f"{name} died ({how}) at step {self.k}: restarted ({done + 1})")
+                what = "ended" if code == 0 else "died"
+                self.note(f"{name} {what} ({how}) at step {self.k}: restarted ({done + 1})")
                 continue
             self.dead.add(name)
             log = self.swarm.logs / f"{name}.log"

@@ -266,6 +266,7 @@ class WorldNode:
         ]
         self.out = Stdout()
         self.lost: set[int] = set()
+        self.losses: list[dict] = []  # every loss: agent, step, kind, the step it rejoined at
         self._last_progress = 0.0
         self.final_time: float | None = None  # realtime: the run-clock time of the last tick
         self.steps_done = 0  # steps integrated: the final state is state(steps_done)
@@ -366,6 +367,7 @@ class WorldNode:
     def lose(self, agent: int, k: int, kind: str, detail: str) -> None:
         if agent not in self.lost:
             self.lost.add(agent)
+            self.losses.append({"agent": agent, "k": k, "kind": kind, "rejoined": None})
             self.engine.lose(agent)
             self.event(kind, k, agent, detail)
             if agent in self.cmd_vel_pubs:
@@ -468,6 +470,9 @@ class WorldNode:
         for agent in sorted(back):
             if agent in self.lost:
                 self.lost.discard(agent)
+                for loss in self.losses:
+                    if loss["agent"] == agent and loss["rejoined"] is None:
+                        loss["rejoined"] = k
                 self.engine.rejoin(agent)
                 self.event("agent-rejoined", k, agent, "liveliness token back")
 
@@ -693,6 +698,7 @@ class WorldNode:
             run_seconds = self.ended_at - self.started_at
         out = self.engine.summary(self.outcome, self.steps_done, run_seconds)
         out["paused_seconds"] = round(self.paused_seconds, 6)
+        self.add_losses(out)
         if self.config.clock == "lockstep":
             out["step_ms"] = step_ms(self.step_seconds)
         else:
@@ -705,7 +711,13 @@ class WorldNode:
         bytes; the ``summary`` line on stdout keeps them."""
         if self.config.clock != "lockstep":
             return self.summary()
-        return self.engine.summary(self.outcome, self.steps_done, None)
+        return self.add_losses(self.engine.summary(self.outcome, self.steps_done, None))
+
+    def add_losses(self, out: dict) -> dict:
+        """``losses``, where the world lost an agent (a clean run's summary has none)."""
+        if self.losses:
+            out["losses"] = [dict(loss) for loss in self.losses]
+        return out
 
     def finish(self) -> None:
         """The final state, the drop counts, ``run-summary``, ``run-end`` and the summary line."""
