@@ -125,6 +125,12 @@ def _endpoints(field: str, value: object, *, listening: bool) -> tuple[str, ...]
     return tuple(out)
 
 
+#: the one client the hub admits like a node besides the run's own (docs/architecture.md,
+#: Isolation): a tool or a test that must put on the run's keys opens its session with
+#: ``zid=node_zid(run, GUEST)``; what it sends is checked and counted as a node's is
+GUEST = "guest"
+
+
 def node_zid(run: str, node: str) -> str:
     """The Zenoh id of the run's node ``node`` ("world", "recorder", "agent-3"): a function
     of the run id and the node's name, so that the hub knows its nodes from every other
@@ -384,6 +390,16 @@ def spoke_config(port: int, host: str = "127.0.0.1", mode: str = "peer") -> BusC
         listen=(),
         connect=(f"tcp/{_host(host)}:{_check_port(port, listening=False)}",),
         gossip=False,
+    )
+
+
+def guest_config(port: int, run: str, host: str = "127.0.0.1", mode: str = "client") -> BusConfig:
+    """A spoke with the run's GUEST id: the hub admits what it puts as a node's."""
+    return BusConfig(
+        mode=mode,
+        connect=spoke_config(port, host).connect,
+        gossip=False,
+        zid=node_zid(run, GUEST),
     )
 
 

@@ -37,7 +37,7 @@ from bus.callbacks import direct
 from bus.errors import BusError, MessageError
 from bus.messages import CmdVel, Command, Event, Flushed
 from bus.runconfig import RunConfig
-from bus.session import BusConfig, Guard, node_zid, open_session
+from bus.session import GUEST, BusConfig, Guard, node_zid, open_session
 from bus.shell import log, reliable_publisher
 from bus.signing import Signer, secret_from_env
 from bus.stopflag import StopFlag
@@ -785,6 +785,7 @@ def node_bus(cfg: WorldNodeConfig) -> BusConfig:
         return bus
     nodes = [
         node_zid(run, "recorder"),
+        node_zid(run, GUEST),
         *(node_zid(run, f"agent-{i}") for i in range(config.n_agents)),
     ]
     guard = Guard(

@@ -3,6 +3,7 @@ recorder, restarts, simultaneous launchers. Processes are found through pids.jso
 
 import json
 import os
+import re
 import signal
 import subprocess
 import sys
@@ -22,7 +23,7 @@ from conftest import (
 
 from bus import keys
 from bus.messages import Event
-from bus.session import free_tcp_port, spoke_config
+from bus.session import free_tcp_port, guest_config
 from bus.shell import open_when_ready
 from recorder.log import read_log
 
@@ -208,8 +209,10 @@ def test_a_restarted_agent_rejoins(tmp_path):
     first = pids(out)["agent-1"]
     os.kill(first, signal.SIGKILL)
     code, stdout, stderr = finish(process, timeout=60)
-    assert code == 0, (stdout, stderr)
+    assert code == 3, (stdout, stderr)  # complete, with a lost agent
     assert pids(out)["agent-1"] != first and "restarted: agent-1 1x" in stdout
+    lost = next(x for x in stdout.splitlines() if x.startswith("lost agents: "))
+    assert re.fullmatch(r"lost agents: 1 at step \d+ \(agent-lost\), back at step \d+", lost)
     log = read_log(out)
     events = [Event.decode(m.data) for m in log.on(keys.event(log.config.run_id))]
     assert [e.agent for e in events if e.kind == "agent-rejoined"] == [1]
@@ -283,8 +286,8 @@ def test_the_summary_counts_rejected_messages(tmp_path):
         tmp_path, "--steps", "6000", "--no-eval", "--endpoint", f"tcp/127.0.0.1:{port}"
     )
     running(out, 3, process)
-    with open_when_ready(spoke_config(port, mode="client"), timeout=10) as session:
-        run_id = read_log_config(out)
+    run_id = read_log_config(out)
+    with open_when_ready(guest_config(port, run_id), timeout=10) as session:  # admitted
         targets = [keys.cmd(run_id, i) for i in range(3)] + [
             keys.sensor(run_id, i) for i in range(3)
         ]

@@ -39,7 +39,7 @@ from bus import keys
 from bus.links import LinkTable
 from bus.messages import Command, Event, Telemetry, WorldState, pack
 from bus.runconfig import RunConfig
-from bus.session import free_tcp_port, open_session, spoke_config
+from bus.session import free_tcp_port, guest_config, open_session
 from deploy import run_swarm as run_swarm_cli
 from deploy.inproc import run_inproc
 from deploy.swarm import SwarmOptions, run_swarm
@@ -367,7 +367,7 @@ def test_malformed_messages_are_dropped_and_counted(tmp_path):
     with launched(tmp_path, "rogue", 3) as run:
         run.processes(["world", "recorder", *agents(3)])
         run.watch.wait_step(10)
-        with open_session(spoke_config(run.port, mode="client")) as session:
+        with open_session(guest_config(run.port, "rogue")) as session:  # admitted
             events = session.declare_subscriber(keys.event("rogue"), on_event)
             publishers = [
                 session.declare_publisher(key("rogue", i))

@@ -17,7 +17,7 @@ from recorder_procs import Procs, run_once
 from bus import keys
 from bus.messages import Event, WorldState, pack
 from bus.runconfig import RunConfig
-from bus.session import spoke_config
+from bus.session import guest_config
 from bus.shell import open_when_ready
 from bus.signing import new_secret
 from recorder.checks import QUARANTINE_BURST, QUARANTINE_RATE
@@ -164,7 +164,7 @@ class Rogue:
             (keys.telemetry(run, 0), pack({"k": -4, "tau": 0.1, "rotated": False})),
             (keys.event(run), pack({"kind": ["x"], "k": 0})),
         ]
-        with open_when_ready(spoke_config(self.port, mode="client"), 20) as session:
+        with open_when_ready(guest_config(self.port, run), 20) as session:  # admitted
             n = 0
             while not self.stop.is_set():
                 for key, payload in junk:

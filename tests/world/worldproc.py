@@ -20,7 +20,7 @@ from conftest import wait_for
 from bus import keys
 from bus.messages import Event, WorldState
 from bus.runconfig import RunConfig
-from bus.session import free_tcp_port, spoke_config
+from bus.session import free_tcp_port, guest_config
 from bus.shell import open_when_ready
 
 
@@ -127,7 +127,7 @@ class Watcher:
 
     def __init__(self, port: int, run: str) -> None:
         self.run = run
-        self.session = open_when_ready(spoke_config(port), 10.0)
+        self.session = open_when_ready(guest_config(port, run, mode="peer"), 10.0)
         self.states = self.session.declare_subscriber(
             keys.world_state(run), zenoh.handlers.FifoChannel(1 << 16)
         )
