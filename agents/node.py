@@ -30,9 +30,9 @@ from bus.callbacks import direct
 from bus.errors import MessageError
 from bus.messages import Event, Sensor
 from bus.runconfig import RunConfig
-from bus.session import BusConfig, node_zid
+from bus.session import BusConfig, SessionError, describe, node_zid, open_session
 from bus.shell import DropCounts, fetch_run_config, log, open_when_ready, reliable_publisher
-from bus.stopflag import StopFlag
+from bus.stopflag import StopFlag, Stopped
 
 
 @dataclass(frozen=True)
@@ -56,6 +56,52 @@ class AgentNodeConfig:
 STEP_WINDOW = 100
 REPORT_EVERY = 1.0  # seconds: agent-drops events at most this often while drops come
 EXIT_DONE, EXIT_NO_WORLD = 0, 3  # the run ended (or a stop came); the world was lost
+EXIT_REFUSED = 4  # another process holds this agent's index (its node id)
+# seconds an agent whose node id the hub refuses keeps trying before it tells the world and
+# gives up: more than a link lease (10 s), so that a restarted agent outlasts the transport
+# of a predecessor that froze before it died
+ID_TAKEN_WAIT = 12.0
+
+
+def open_agent_session(
+    cfg: AgentNodeConfig, stop: StopFlag, waiting: Callable[[str], None]
+) -> zenoh.Session | None:
+    """The agent's session with its node id; None when the hub refuses the id for
+    ID_TAKEN_WAIT seconds while it admits a session without it (another process is this
+    agent): the world is told (keys.claim) before None is returned. SessionError after
+    ``cfg.wait`` seconds without a hub."""
+    bus = replace(cfg.bus, zid=node_zid(cfg.run, f"agent-{cfg.agent}"))
+    deadline = time.monotonic() + cfg.wait
+    taken_since: float | None = None
+    told = False
+    while True:
+        try:
+            return open_when_ready(bus, 0.0, stop)  # one try
+        except SessionError:
+            now = time.monotonic()
+            try:
+                probe = open_session(cfg.bus)  # a random id: does the hub listen?
+            except SessionError:
+                probe = None
+            if probe is None:
+                taken_since = None
+                if now >= deadline:
+                    raise
+                if not told:
+                    told = True
+                    waiting(f"waiting for the bus ({describe(cfg.bus)}), up to {cfg.wait:g} s")
+            else:
+                with probe:
+                    taken_since = now if taken_since is None else taken_since
+                    if now - taken_since >= ID_TAKEN_WAIT:
+                        key = keys.claim(cfg.run, cfg.agent)
+                        replies = list(probe.get(key, timeout=5.0))
+                        heard = "the world counted it" if replies else "no world answered"
+                        waiting(f"the bus refuses agent {cfg.agent}'s id: another process "
+                                f"is agent {cfg.agent} ({heard}); giving up")  # fmt: skip
+                        return None
+        if stop.wait(0.2):
+            raise Stopped(f"waiting for the bus ({describe(cfg.bus)})", stop.signal)
 
 
 class WorldWatch:
@@ -219,8 +265,10 @@ def main(cfg: AgentNodeConfig) -> int:
     def waiting(text: str) -> None:
         log(name, text)
 
-    bus = replace(cfg.bus, zid=node_zid(cfg.run, f"agent-{cfg.agent}"))
-    with open_when_ready(bus, cfg.wait, stop, on_wait=waiting) as session:
+    session = open_agent_session(cfg, stop, waiting)
+    if session is None:
+        return EXIT_REFUSED
+    with session:
         run_config = cfg.run_config or fetch_run_config(
             session, cfg.run, cfg.wait, stop, on_wait=waiting
         )

@@ -85,6 +85,17 @@ def cmd_vel(run: str, agent: int) -> str:
     return _agent_key(run, agent, "cmd_vel")
 
 
+def claim(run: str, agent: int) -> str:
+    """A query to the world from a process refused agent ``agent``'s node id (another
+    process holds it): the world counts it (``refused``) and replies (docs/architecture.md)."""
+    return _agent_key(run, agent, "claim")
+
+
+def claims(run: str) -> str:
+    """Every agent's ``claim`` key, for the world's queryable."""
+    return f"{PREFIX}/{check_run(run)}/agent/*/claim"
+
+
 def world_state(run: str) -> str:
     """World -> recorder: state of every rover."""
     return f"{PREFIX}/{check_run(run)}/world/state"

@@ -30,6 +30,7 @@ EVENT_KINDS = (
     "agent-lost",  # world: the agent's liveliness token went away
     "agent-timeout",  # world: no command within the step timeout
     "agent-rejoined",  # world: a lost agent's token is back; its rover moves again
+    "agent-refused",  # world: a second process claimed an agent's index and was refused
     "robot-lost",  # world: a real rover's poses stopped for pose_timeout; it is stopped
     "stall",  # world: a lockstep step took longer than the step timeout
     "recorder-lost",  # world: the recorder's token went away; the run pauses

@@ -18,6 +18,7 @@ from dataclasses import dataclass
 import zenoh
 
 from bus.errors import BusError
+from bus.messages import MAX_MESSAGE_BYTES  # also the most one message into the hub may be
 
 #: ``ZENOH_RUNTIME`` values that launchers may put into a child's environment (nothing
 #: here sets them; they must be in the environment before zenoh starts its runtime).
@@ -46,9 +47,6 @@ PATH_PROTOCOLS = frozenset({"unixsock-stream", "unixpipe", "serial"})
 _HOST_PORT_RE = re.compile(r"(?P<host>\[[0-9A-Fa-f:.%a-zA-Z]+\]|[A-Za-z0-9_.-]+):(?P<port>[0-9]+)")
 
 
-#: the most one message into the hub may be (bytes, after Zenoh reassembles its fragments):
-#: the run's own messages are under 64 KiB; a larger one is dropped by Zenoh on arrival
-MAX_MESSAGE_BYTES = 1 << 20
 _ZID_RE = re.compile(r"[0-9a-f]{1,32}")
 #: every message kind Zenoh's access control knows
 ACL_MESSAGES = (

@@ -69,6 +69,7 @@ def print_report(args, report: RunReport, extra: str, stop: SignalFlag) -> int:
     say(f"{result.headline}: {report_lines.rate_line(report)}{extra}; log: {report.log}")
     lines = (
         report_lines.losses_line(world),
+        report_lines.refused_line(world),
         report_lines.tick_line(world),
         report_lines.links_line(world),
     )

@@ -117,6 +117,15 @@ def losses(world: Mapping[str, Any]) -> list[Mapping[str, Any]]:
     return out
 
 
+def refused_line(world: Mapping[str, Any]) -> str | None:
+    """``refused: a second agent 2 (1x)``: processes refused an agent index another held."""
+    refused = world.get("refused")
+    if not isinstance(refused, Mapping):
+        return None
+    parts = [f"a second agent {a} ({n}x)" for a, n in sorted(refused.items()) if isinstance(n, int)]
+    return "refused: " + ", ".join(parts) if parts else None
+
+
 def losses_line(world: Mapping[str, Any]) -> str | None:
     """``lost agents: 2 at step 1800 (agent-lost), back at step 1830; ...``; None if none."""
     parts = []

@@ -28,7 +28,7 @@ from bus.runconfig import ESTIMATORS, RunConfig, RunConfigError
 DOCS = Path(__file__).resolve().parent.parent / "docs"
 RUN_MARK, AGENT_MARK = "RUNMARK", 987654
 # what the world node adds to its engine's summary (world/node.py, WorldNode.summary)
-NODE_SUMMARY_FIELDS = ("paused_seconds", "step_ms", "ticks")
+NODE_SUMMARY_FIELDS = ("paused_seconds", "step_ms", "ticks", "losses", "refused")
 
 
 def page(name: str) -> str:

@@ -267,6 +267,8 @@ class WorldNode:
         self.out = Stdout()
         self.lost: set[int] = set()
         self.losses: list[dict] = []  # every loss: agent, step, kind, the step it rejoined at
+        self.refused: dict[int, int] = {}  # agent: second processes refused its index
+        self._refused_lock = threading.Lock()
         self._last_progress = 0.0
         self.final_time: float | None = None  # realtime: the run-clock time of the last tick
         self.steps_done = 0  # steps integrated: the final state is state(steps_done)
@@ -320,6 +322,20 @@ class WorldNode:
     def reply_run(self, query: zenoh.Query) -> None:
         payload = self.run_payload
         query.reply(self.run_key, payload, attachment=self.attachment(self.run_key, payload))
+
+    def on_claim(self, query: zenoh.Query) -> None:
+        """A process that Zenoh refused agent i's node id (another holds it) says so: it is
+        counted, named in an event and in the summary, and told."""
+        tail = str(query.key_expr).split("/")
+        agent = int(tail[-2]) if len(tail) > 2 and tail[-2].isdecimal() else -1
+        if not 0 <= agent < self.config.n_agents:
+            self.engine.rejected.add("claim", "unknown-agent")
+            return
+        with self._refused_lock:
+            self.refused[agent] = self.refused.get(agent, 0) + 1
+        k = max(self.steps_done, 0)
+        self.event("agent-refused", k, agent, "a second process claimed this index: refused")
+        query.reply(query.key_expr, b"refused")
 
     def progress(self, k: int, force: bool = False) -> None:
         now = time.monotonic()
@@ -714,9 +730,13 @@ class WorldNode:
         return self.add_losses(self.engine.summary(self.outcome, self.steps_done, None))
 
     def add_losses(self, out: dict) -> dict:
-        """``losses``, where the world lost an agent (a clean run's summary has none)."""
+        """``losses`` where the world lost an agent, ``refused`` where it refused a second
+        process claiming an agent's index (a clean run's summary has neither)."""
         if self.losses:
             out["losses"] = [dict(loss) for loss in self.losses]
+        with self._refused_lock:
+            if self.refused:
+                out["refused"] = {str(i): n for i, n in sorted(self.refused.items())}
         return out
 
     def finish(self) -> None:
@@ -803,6 +823,7 @@ def main(cfg: WorldNodeConfig) -> int:
         node = WorldNode(cfg, session, stop)
         inbox = node.inbox
         queryable = session.declare_queryable(keys.world_run(run), node.reply_run)
+        claims = session.declare_queryable(keys.claims(run), node.on_claim)
         subscribers = [
             *(
                 session.declare_subscriber(keys.cmd(run, i), direct(inbox.command_callback(i)))
@@ -829,5 +850,6 @@ def main(cfg: WorldNodeConfig) -> int:
             token.undeclare()
             for sub in subscribers:
                 sub.undeclare()
+            claims.undeclare()
             queryable.undeclare()
     return status

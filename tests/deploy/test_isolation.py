@@ -10,16 +10,21 @@ import sys
 from pathlib import Path
 
 import pytest
+from conftest import agent_command, logs_dir, wait_for_processes
 from test_swarm import assert_matches_inproc
 
+from bus import keys
+from bus.messages import Event
 from bus.runconfig import RunConfig
 from bus.session import free_tcp_port
+from deploy.inproc import run_inproc
 from deploy.swarm import SwarmOptions, run_swarm
 from recorder.log import read_log
 
 pytestmark = pytest.mark.processes
 
 INTRUDER = Path(__file__).with_name("intruder.py")
+RUN_SWARM = Path(__file__).resolve().parents[2] / "deploy" / "run_swarm.py"
 
 
 def run_beside(tmp_path, *intruders, steps=4000, seconds=12.0, rate=100_000.0):
@@ -75,3 +80,44 @@ def test_floods_and_giant_messages_cost_the_flooder(tmp_path):
     assert len(sent) == 3 and min(sent[:2]) > 50_000 and sent[2] == 30, said
     assert_clean(tmp_path, config, result, log)
     assert result.summary["rejected"] == {}  # none of it reached the world
+
+
+def test_a_second_process_with_an_agents_index_is_refused(tmp_path):
+    """A second ``python -m agents --id 2`` joins the running run: the hub refuses its node
+    id (agent 2 holds it), it tells the world and exits 4; the world names it in an event
+    and the summary, and the run's states are the clean run's."""
+    port = free_tcp_port()
+    out = tmp_path / "run.mcap"
+    launcher = subprocess.Popen(
+        [sys.executable, str(RUN_SWARM), "--agents", "5", "--method", "2", "--seed", "3",
+         "--steps", "6000", "--run-id", "t", "--out", str(out), "--no-progress", "--no-eval",
+         "--endpoint", f"tcp/127.0.0.1:{port}"],
+        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=tmp_path,
+    )  # fmt: skip
+    second = None
+    try:
+        wait_for_processes(logs_dir(out), ["world", "recorder", "agent-2"], launcher)
+        second = subprocess.run(
+            agent_command(2, "t", f"tcp/127.0.0.1:{port}", "--config",
+                          str(logs_dir(out) / "run.json")),
+            capture_output=True, text=True, timeout=60,
+        )  # fmt: skip
+        stdout, stderr = launcher.communicate(timeout=120)
+    finally:
+        if launcher.poll() is None:
+            launcher.kill()
+            launcher.wait()
+    assert second.returncode == 4, second.stderr
+    assert "another process is agent 2 (the world counted it)" in second.stderr
+    assert launcher.returncode == 0, (stdout, stderr)
+    assert "refused: a second agent 2 (1x)" in stdout.splitlines(), stdout
+    log = read_log(out)
+    events = [Event.decode(m.data) for m in log.on(keys.event("t"))]
+    assert [(e.kind, e.agent) for e in events if e.kind == "agent-refused"] == [
+        ("agent-refused", 2)
+    ]
+    config = RunConfig(run_id="t", n_agents=5, method=2, steps=6000, seed=3)
+    run_inproc(config, tmp_path / "inproc.mcap")
+    assert [s.encode() for s in log.states()] == [
+        s.encode() for s in read_log(tmp_path / "inproc.mcap").states()
+    ]
