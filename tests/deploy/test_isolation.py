@@ -5,12 +5,16 @@ lockstep swarm that must end exit 0 with the in-process run's log."""
 
 from __future__ import annotations
 
+import os
+import re
+import signal
 import subprocess
 import sys
+import time
 from pathlib import Path
 
 import pytest
-from conftest import agent_command, logs_dir, wait_for_processes
+from conftest import StateWatch, agent_command, launcher_exited, logs_dir, wait_for_processes
 from test_swarm import assert_matches_inproc
 
 from bus import keys
@@ -25,6 +29,10 @@ pytestmark = pytest.mark.processes
 
 INTRUDER = Path(__file__).with_name("intruder.py")
 RUN_SWARM = Path(__file__).resolve().parents[2] / "deploy" / "run_swarm.py"
+
+
+def agents(n):
+    return [f"agent-{i}" for i in range(n)]
 
 
 def run_beside(tmp_path, *intruders, steps=4000, seconds=12.0, rate=100_000.0):
@@ -121,3 +129,51 @@ def test_a_second_process_with_an_agents_index_is_refused(tmp_path):
     assert [s.encode() for s in log.states()] == [
         s.encode() for s in read_log(tmp_path / "inproc.mcap").states()
     ]
+
+
+def test_an_agent_that_loses_a_live_world_waits_rejoins_and_is_named(tmp_path):
+    """Agent 1 frozen 12 s (longer than the 10 s lease): the world times it out and Zenoh
+    closes its link, so on waking it sees the world's token go before run-end; it waits,
+    Zenoh reconnects it, it rejoins. The launcher names the loss with its steps and exits
+    3; a SIGTERM'd agent under --restart agents (exit 0) is restarted all the same."""
+    port, out = free_tcp_port(), tmp_path / "run.mcap"
+    launcher = subprocess.Popen(
+        [sys.executable, str(RUN_SWARM), "--agents", "3", "--steps", "15000", "--run-id", "t",
+         "--out", str(out), "--no-progress", "--no-eval", "--restart", "agents",
+         "--endpoint", f"tcp/127.0.0.1:{port}"],
+        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=tmp_path,
+    )  # fmt: skip
+    frozen = None
+    try:
+        procs = wait_for_processes(logs_dir(out), ["world", "recorder", *agents(3)], launcher)
+        frozen = procs["agent-1"]
+        with StateWatch(port, "t", unless=launcher_exited(launcher)) as watch:
+            watch.wait_step(100)
+            os.kill(procs["agent-2"].pid, signal.SIGTERM)  # it exits 0: restarted
+            os.kill(frozen.pid, signal.SIGSTOP)
+            lost = watch.wait(lambda s: not s.alive[1], "agent 1 timed out")
+            time.sleep(12.0)
+            os.kill(frozen.pid, signal.SIGCONT)
+            watch.wait(lambda s: s.k > lost.k and s.alive[1], "agent 1 back", timeout=60)
+        stdout, stderr = launcher.communicate(timeout=120)
+    finally:
+        if frozen is not None and frozen.running():
+            os.kill(frozen.pid, signal.SIGCONT)
+        if launcher.poll() is None:
+            launcher.kill()
+            launcher.wait()
+    assert launcher.returncode == 3, (stdout, stderr)
+    assert stdout.startswith("done, with lost agents: "), stdout
+    line = next(x for x in stdout.splitlines() if x.startswith("lost agents: "))
+    assert re.search(r"\b1 at step \d+ \(agent-timeout\), back at step \d+", line), line
+    assert re.search(r"\b2 at step \d+ \(agent-lost\), back at step \d+", line), line
+    assert "restarted: agent-2 1x" in stdout
+    agent_log = (logs_dir(out) / "agent-1.log").read_text()
+    assert "token is gone before its run-end" in agent_log and "token is back" in agent_log
+    log = read_log(out)
+    first = min(e.k for e in map(Event.decode, (m.data for m in log.on(keys.event("t"))))
+                if e.kind in ("agent-timeout", "agent-lost"))  # fmt: skip
+    config = RunConfig.from_file(logs_dir(out) / "run.json")
+    run_inproc(config.replace(steps=first), tmp_path / "inproc.mcap")
+    reference = read_log(tmp_path / "inproc.mcap").states()
+    assert [s.encode() for s in log.states()[: first + 1]] == [s.encode() for s in reference]
