@@ -3,7 +3,9 @@
 It subscribes to its ``sensor`` key, answers every reading fresher than the last
 (and not implausibly far ahead of it, see STEP_WINDOW) with a ``cmd`` and a
 ``telemetry`` message, holds a liveliness token, and
-stops on SIGINT or SIGTERM or when the world's token goes away. Nothing here
+stops on SIGINT or SIGTERM or when the world's token goes after its ``run-end`` (one
+that goes before it is waited for: WorldWatch). Exit status: 0, 1 bus error, 2 no such
+agent, 3 no world (EXIT_NO_WORLD), 4 its index taken (EXIT_REFUSED). Nothing here
 knows whether the world is emulated: a rover's driver that publishes
 ``sensor`` and applies ``cmd`` is a world too.
 
@@ -110,7 +112,7 @@ class WorldWatch:
     A token that goes after ``run-end`` is the run's end. One that goes before it is a lost
     link (a frozen or unreachable world, a lease that expired): Zenoh reconnects by
     itself, and the agent waits for the token to come back, at most ``wait`` seconds,
-    before it gives up (EXIT_NO_WORLD). Pure: the node calls it with the time."""
+    before it gives up (EXIT_NO_WORLD). It reads no clock: the node passes the time."""
 
     def __init__(self) -> None:
         self.seen = False  # the token was there once

@@ -1,6 +1,7 @@
 """Start a swarm run: `python deploy/run_swarm.py --agents 30` (see --help).
 
-Exit status: 0 for a complete run with a complete log; 1 for a failed run (a dead
+Exit status: 0 for a complete run with a complete log; 3 for one that lost an agent
+(docs/architecture.md); 1 for a failed run (a dead
 recorder or world, every agent lost, rovers that never moved, an incomplete log); 2 for a
 bad option (nothing started, nothing written); 130 after SIGINT, 143 after SIGTERM.
 """
@@ -40,7 +41,8 @@ def build_parser() -> argparse.ArgumentParser:
         prog="run_swarm.py",
         description="Cyclic-pursuit swarm: N agent processes, the world and the recorder on "
         "Zenoh (or, with --inproc, everything in this process). Exit status: 0 done, "
-        "1 failed run, 2 bad option, 130/143 stopped by SIGINT/SIGTERM.",
+        "3 done with lost agents, 1 failed run, 2 bad option, 130/143 stopped by "
+        "SIGINT/SIGTERM.",
     )
     parser.add_argument(
         "--inproc",
