@@ -79,7 +79,7 @@ def open_agent_session(
     while True:
         try:
             return open_when_ready(bus, 0.0, stop)  # one try
-        except SessionError:
+        except SessionError as exc:
             now = time.monotonic()
             try:
                 probe = open_session(cfg.bus)  # a random id: does the hub listen?
@@ -88,7 +88,12 @@ def open_agent_session(
             if probe is None:
                 taken_since = None
                 if now >= deadline:
-                    raise
+                    where = " ".join(cfg.bus.connect) or describe(cfg.bus)
+                    raise SessionError(
+                        f"cannot connect to {where} within {cfg.wait:g} s (is the world "
+                        f"running?): {exc.reason}",
+                        exc.reason,
+                    ) from None
                 if not told:
                     told = True
                     waiting(f"waiting for the bus ({describe(cfg.bus)}), up to {cfg.wait:g} s")
