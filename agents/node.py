@@ -3,7 +3,10 @@
 It subscribes to its ``sensor`` key, answers every reading fresher than the last
 (and not implausibly far ahead of it, see STEP_WINDOW) with a ``cmd`` and a
 ``telemetry`` message, holds a liveliness token, and
-stops on SIGINT or SIGTERM or when the world's token goes away. Nothing here
+stops on SIGINT or SIGTERM or when the world's token goes after its ``run-end`` (one
+that goes before it is waited for: WorldWatch). Exit status: 0, 1 bus error, 2 not this
+run's agent (no such index, or a --config that is not the world's: EXIT_WRONG_RUN), 3 no
+world (EXIT_NO_WORLD), 4 its index taken (EXIT_ID_TAKEN). Nothing here
 knows whether the world is emulated: a rover's driver that publishes
 ``sensor`` and applies ``cmd`` is a world too.
 
@@ -18,7 +21,7 @@ import resource
 import threading
 import time
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import zenoh
 
@@ -31,15 +34,9 @@ from bus import keys
 from bus.callbacks import direct
 from bus.errors import MessageError
 from bus.messages import Event, Sensor
-from bus.session import BusConfig
-from bus.shell import (
-    DropCounts,
-    fetch_run_config,
-    log,
-    open_when_ready,
-    reliable_publisher,
-)
-from bus.stopflag import StopFlag
+from bus.session import BusConfig, SessionError, describe, node_zid, open_session
+from bus.shell import DropCounts, fetch_run_config, log, open_when_ready, reliable_publisher
+from bus.stopflag import StopFlag, Stopped
 
 
 @dataclass(frozen=True)
@@ -51,8 +48,114 @@ class AgentNodeConfig:
     wait: float = 30.0  # seconds to wait for the hub and the world
 
 
-EXIT_REFUSED = 2  # not this run's agent: another index, or another configuration
+EXIT_WRONG_RUN = 2  # not this run's agent: no such index, or another configuration
 REPORT_EVERY = 1.0  # seconds: agent-drops events at most this often while drops come
+EXIT_DONE, EXIT_NO_WORLD = 0, 3  # the run ended (or a stop came); the world was lost
+EXIT_ID_TAKEN = 4  # another process holds this agent's index (its node id)
+# seconds an agent whose node id the hub refuses keeps trying before it tells the world and
+# gives up: more than a link lease (10 s), so that a restarted agent outlasts the transport
+# of a predecessor that froze before it died
+ID_TAKEN_WAIT = 12.0
+
+
+def open_agent_session(
+    cfg: AgentNodeConfig, stop: StopFlag, waiting: Callable[[str], None]
+) -> zenoh.Session | None:
+    """The agent's session with its node id; None when the hub refuses the id for
+    ID_TAKEN_WAIT seconds while it admits a session without it (another process is this
+    agent): the world is told (keys.claim) before None is returned. SessionError after
+    ``cfg.wait`` seconds without a hub."""
+    bus = replace(cfg.bus, zid=node_zid(cfg.run, f"agent-{cfg.agent}"))
+    deadline = time.monotonic() + cfg.wait
+    taken_since: float | None = None
+    told = False
+    while True:
+        try:
+            return open_when_ready(bus, 0.0, stop)  # one try
+        except SessionError as exc:
+            now = time.monotonic()
+            try:
+                probe = open_session(cfg.bus)  # a random id: does the hub listen?
+            except SessionError:
+                probe = None
+            if probe is None:
+                taken_since = None
+                if now >= deadline:
+                    where = " ".join(cfg.bus.connect) or describe(cfg.bus)
+                    raise SessionError(
+                        f"cannot connect to {where} within {cfg.wait:g} s (is the world "
+                        f"running?): {exc.reason}",
+                        exc.reason,
+                    ) from None
+                if not told:
+                    told = True
+                    waiting(f"waiting for the bus ({describe(cfg.bus)}), up to {cfg.wait:g} s")
+            else:
+                with probe:
+                    taken_since = now if taken_since is None else taken_since
+                    if now - taken_since >= ID_TAKEN_WAIT:
+                        key = keys.claim(cfg.run, cfg.agent)
+                        replies = list(probe.get(key, timeout=5.0))
+                        heard = "the world counted it" if replies else "no world answered"
+                        waiting(f"the bus refuses agent {cfg.agent}'s id: another process "
+                                f"is agent {cfg.agent} ({heard}); giving up")  # fmt: skip
+                        return None
+        if stop.wait(0.2):
+            raise Stopped(f"waiting for the bus ({describe(cfg.bus)})", stop.signal)
+
+
+class WorldWatch:
+    """What the agent knows of the world: its liveliness token and its ``run-end`` event.
+
+    A token that goes after ``run-end`` is the run's end. One that goes before it is a lost
+    link (a frozen or unreachable world, a lease that expired): Zenoh reconnects by
+    itself, and the agent waits for the token to come back, at most ``wait`` seconds,
+    before it gives up (EXIT_NO_WORLD). It reads no clock: the node passes the time."""
+
+    def __init__(self) -> None:
+        self.seen = False  # the token was there once
+        self.ended = False  # run-end came
+        self.gone_at: float | None = None  # the token went before run-end, at this time
+        self._lock = threading.Lock()
+
+    def token(self, present: bool, now: float) -> str | None:
+        """The token came (``present``) or went: "end" when it went after run-end, "gone"
+        before it, "back" when it came back after that."""
+        with self._lock:
+            if present:
+                back = self.gone_at is not None
+                self.seen, self.gone_at = True, None
+                return "back" if back else None
+            if self.seen and self.gone_at is None:
+                self.gone_at = now
+                return "end" if self.ended else "gone"
+            return None
+
+    def on_event(self, sample: zenoh.Sample) -> None:
+        try:
+            kind = Event.decode(sample.payload.to_bytes()).kind
+        except MessageError:
+            return
+        if kind == "run-end":
+            with self._lock:
+                self.ended = True
+
+    def verdict(self, now: float, start: float, wait: float) -> tuple[int, str] | None:
+        """None while the agent goes on; else its exit status and why it stops."""
+        with self._lock:
+            if not self.seen:
+                if now - start > wait:
+                    return EXIT_NO_WORLD, f"no world within {wait:g} s"
+                return None
+            if self.gone_at is None:
+                return None
+            if self.ended:
+                return EXIT_DONE, "the run has ended: stopping"
+            if now - self.gone_at > wait:
+                return EXIT_NO_WORLD, (
+                    f"the world's token stayed away {wait:g} s before its run-end: giving up"
+                )
+            return None
 
 
 class AgentLoop:
@@ -147,11 +250,15 @@ class AgentLoop:
 def main(cfg: AgentNodeConfig) -> int:
     name = f"agent {cfg.agent}"
     stop = StopFlag.install()
+    status = EXIT_DONE
 
     def waiting(text: str) -> None:
         log(name, text)
 
-    with open_when_ready(cfg.bus, cfg.wait, stop, on_wait=waiting) as session:
+    session = open_agent_session(cfg, stop, waiting)
+    if session is None:
+        return EXIT_ID_TAKEN
+    with session:
         worlds = fetch_run_config(
             session, cfg.run, cfg.wait, stop, on_wait=waiting, decode=RunConfig.decode
         )
@@ -159,10 +266,10 @@ def main(cfg: AgentNodeConfig) -> int:
         differs = config_difference(run_config, worlds, "the world's")
         if differs:  # a changed --config file: not the run the world runs
             log(name, f"refused: --config is not the world's run configuration: {differs}")
-            return EXIT_REFUSED
+            return EXIT_WRONG_RUN
         if cfg.agent >= run_config.n_agents:
             log(name, f"no agent {cfg.agent} in a run of {run_config.n_agents}")
-            return EXIT_REFUSED
+            return EXIT_WRONG_RUN
         controller = create_controller(
             ControllerConfig.from_run(run_config),
             shape_from_spec(run_config.shape),
@@ -183,28 +290,33 @@ def main(cfg: AgentNodeConfig) -> int:
             reliable_publisher(session, keys.telemetry(cfg.run, cfg.agent)),
             report,
         )
-        world_seen = threading.Event()
+        world = WorldWatch()
 
         def on_world_token(sample: zenoh.Sample) -> None:
-            if sample.kind == zenoh.SampleKind.PUT:
-                world_seen.set()
-            elif world_seen.is_set():
-                log(name, "the world's liveliness token is gone: stopping")
-                stop.set()
+            change = world.token(sample.kind == zenoh.SampleKind.PUT, time.monotonic())
+            if change == "gone":
+                log(name, f"the world's liveliness token is gone before its run-end: waiting "
+                          f"up to {cfg.wait:g} s for it to come back")  # fmt: skip
+            elif change == "back":
+                log(name, "the world's liveliness token is back: going on")
 
         watch = session.liveliness().declare_subscriber(
             keys.world_token(cfg.run), on_world_token, history=True
         )
+        ends = session.declare_subscriber(keys.event(cfg.run), direct(world.on_event))
         sensor = session.declare_subscriber(keys.sensor(cfg.run, cfg.agent), direct(loop.on_sample))
         # declared last: whoever sees the token knows the subscriber is there
         token = session.liveliness().declare_token(keys.agent_token(cfg.run, cfg.agent))
         start = time.monotonic()
         while not stop.wait(0.2):
-            if not world_seen.is_set() and time.monotonic() - start > cfg.wait:
-                log(name, f"no world on {keys.world_token(cfg.run)} within {cfg.wait:g} s")
+            verdict = world.verdict(time.monotonic(), start, cfg.wait)
+            if verdict is not None:
+                status, text = verdict
+                log(name, text)
                 break
         sensor.undeclare()
         loop.final_report()
+        ends.undeclare()
         watch.undeclare()
         token.undeclare()
     log(
@@ -213,4 +325,4 @@ def main(cfg: AgentNodeConfig) -> int:
         f"cpu {time.process_time():.2f} s; "
         f"max rss {resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024:.1f} MB",
     )
-    return 0
+    return status

@@ -71,13 +71,19 @@ def print_report(args, report: RunReport, extra: str, stop: SignalFlag, config: 
         return result.status
     log = f"log: {report.log}" if report.log else "no log written"
     say(f"{result.headline}: {report_lines.rate_line(report)}{extra}; {log}")
-    for line in (report_lines.tick_line(world), report_lines.links_line(world)):
+    lines = (
+        report_lines.losses_line(world),
+        report_lines.refused_line(world),
+        report_lines.tick_line(world),
+        report_lines.links_line(world),
+    )
+    for line in lines:
         if line:
             say(line)
     say(report_lines.rejected_line(world, report.drops))
     if report.restarts:
         say(f"restarted: {', '.join(f'{n} {c}x' for n, c in sorted(report.restarts.items()))}")
-    if result.status == 0 and not args.no_eval:
+    if result.status in (0, report_lines.EXIT_LOST_AGENTS) and not args.no_eval:
         written = evaluate(args, Path(report.log), stop, report_lines.hindrances(config))
         if stop.signal is not None:
             return signal_status(stop.signal)

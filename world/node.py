@@ -28,7 +28,7 @@ import signal
 import sys
 import threading
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import zenoh
 
@@ -37,7 +37,7 @@ from bus import keys
 from bus.callbacks import direct
 from bus.errors import BusError, MessageError
 from bus.messages import CmdVel, Command, Event, Flushed
-from bus.session import BusConfig, open_session
+from bus.session import GUEST, BusConfig, Guard, node_zid, open_session
 from bus.shell import log, reliable_publisher
 from bus.signing import Signer, secret_from_env
 from bus.stopflag import StopFlag
@@ -266,6 +266,9 @@ class WorldNode:
         ]
         self.out = Stdout()
         self.lost: set[int] = set()
+        self.losses: list[dict] = []  # every loss: agent, step, kind, the step it rejoined at
+        self.refused: dict[int, int] = {}  # agent: second processes refused its index
+        self._refused_lock = threading.Lock()
         self._last_progress = 0.0
         self.final_time: float | None = None  # realtime: the run-clock time of the last tick
         self.steps_done = 0  # steps integrated: the final state is state(steps_done)
@@ -320,6 +323,20 @@ class WorldNode:
         payload = self.run_payload
         query.reply(self.run_key, payload, attachment=self.attachment(self.run_key, payload))
 
+    def on_claim(self, query: zenoh.Query) -> None:
+        """A process that Zenoh refused agent i's node id (another holds it) says so: it is
+        counted, named in an event and in the summary, and told."""
+        tail = str(query.key_expr).split("/")
+        agent = int(tail[-2]) if len(tail) > 2 and tail[-2].isdecimal() else -1
+        if not 0 <= agent < self.config.n_agents:
+            self.engine.rejected.add("claim", "unknown-agent")
+            return
+        with self._refused_lock:
+            self.refused[agent] = self.refused.get(agent, 0) + 1
+        k = max(self.steps_done, 0)
+        self.event("agent-refused", k, agent, "a second process claimed this index: refused")
+        query.reply(query.key_expr, b"refused")
+
     def progress(self, k: int, force: bool = False) -> None:
         now = time.monotonic()
         if self.cfg.progress and (force or now - self._last_progress > 0.25):
@@ -368,6 +385,7 @@ class WorldNode:
     def lose(self, agent: int, k: int, kind: str, detail: str) -> None:
         if agent not in self.lost:
             self.lost.add(agent)
+            self.losses.append({"agent": agent, "k": k, "kind": kind, "rejoined": None})
             self.engine.lose(agent)
             self.event(kind, k, agent, detail)
             if agent in self.cmd_vel_pubs:
@@ -470,6 +488,9 @@ class WorldNode:
         for agent in sorted(back):
             if agent in self.lost:
                 self.lost.discard(agent)
+                for loss in self.losses:
+                    if loss["agent"] == agent and loss["rejoined"] is None:
+                        loss["rejoined"] = k
                 self.engine.rejoin(agent)
                 self.event("agent-rejoined", k, agent, "liveliness token back")
 
@@ -710,6 +731,7 @@ class WorldNode:
             run_seconds = self.ended_at - self.started_at
         out = self.engine.summary(self.outcome, self.steps_done, run_seconds)
         out["paused_seconds"] = round(self.paused_seconds, 6)
+        self.add_losses(out)
         if self.config.clock == "lockstep":
             out["step_ms"] = step_ms(self.step_seconds)
         else:
@@ -722,7 +744,17 @@ class WorldNode:
         bytes; the ``summary`` line on stdout keeps them."""
         if self.config.clock != "lockstep":
             return self.summary()
-        return self.engine.summary(self.outcome, self.steps_done, None)
+        return self.add_losses(self.engine.summary(self.outcome, self.steps_done, None))
+
+    def add_losses(self, out: dict) -> dict:
+        """``losses`` where the world lost an agent, ``refused`` where it refused a second
+        process claiming an agent's index (a clean run's summary has neither)."""
+        if self.losses:
+            out["losses"] = [dict(loss) for loss in self.losses]
+        with self._refused_lock:
+            if self.refused:
+                out["refused"] = {str(i): n for i, n in sorted(self.refused.items())}
+        return out
 
     def finish(self) -> None:
         """The final state, the drop counts, ``run-summary``, ``run-end`` and the summary line."""
@@ -780,13 +812,35 @@ class WorldNode:
                 self.inbox.changed.wait(deadline - time.monotonic())
 
 
+def node_bus(cfg: WorldNodeConfig) -> BusConfig:
+    """The world's session: its node id and, where it is the hub (it listens), the Guard of
+    the run's nodes against every other client (docs/architecture.md, Isolation)."""
+    config, bus = cfg.run_config, cfg.bus
+    run = config.run_id
+    bus = replace(bus, zid=node_zid(run, "world"))
+    if not bus.listen:
+        return bus
+    nodes = [
+        node_zid(run, "recorder"),
+        node_zid(run, GUEST),
+        *(node_zid(run, f"agent-{i}") for i in range(config.n_agents)),
+    ]
+    guard = Guard(
+        nodes=tuple(nodes),
+        open_puts=tuple(keys.pose(run, i) for i in config.robots),
+        admission=bus.config_file is None,  # a Zenoh config file keeps its access control
+    )
+    return replace(bus, guard=guard)
+
+
 def main(cfg: WorldNodeConfig) -> int:
     stop = StopFlag.install()
     run = cfg.run_config.run_id
-    with open_session(cfg.bus) as session:
+    with open_session(node_bus(cfg)) as session:
         node = WorldNode(cfg, session, stop)
         inbox = node.inbox
         queryable = session.declare_queryable(keys.world_run(run), node.reply_run)
+        claims = session.declare_queryable(keys.claims(run), node.on_claim)
         subscribers = [
             *(
                 session.declare_subscriber(keys.cmd(run, i), direct(inbox.command_callback(i)))
@@ -813,5 +867,6 @@ def main(cfg: WorldNodeConfig) -> int:
             token.undeclare()
             for sub in subscribers:
                 sub.undeclare()
+            claims.undeclare()
             queryable.undeclare()
     return status
