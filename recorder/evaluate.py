@@ -264,6 +264,12 @@ def write_csv(evaluations: Sequence[Evaluation], path: Path, per_agent: bool = F
             writer.writerow(row)
 
 
+def _real(path: Path) -> Path:
+    """The path with its links resolved, as far as they go (a loop of links is left as it
+    is, where ``Path.resolve`` raises RuntimeError): the reading then names the loop."""
+    return Path(os.path.realpath(path))
+
+
 @dataclass(frozen=True)
 class Output:
     """One file to write: the option that asked for it and where it goes."""
@@ -281,7 +287,7 @@ def outputs(args: argparse.Namespace) -> list[Output]:
         for name in ("json", "csv", "plot", "trajectories")
         if getattr(args, name) is not None
     ]
-    inputs = [p.resolve() for p in args.logs]
+    inputs = [_real(p) for p in args.logs]
     seen: dict[Path, str] = {}
     for out in asked:
         where = f"{out.option} {out.path}"
@@ -292,7 +298,7 @@ def outputs(args: argparse.Namespace) -> list[Output]:
                 raise OutputError(f"{where}: a figure file must end in {kinds}")
         if out.path.is_dir():
             raise OutputError(f"{where}: is a directory, not a file")
-        resolved = out.path.resolve()
+        resolved = _real(out.path)
         if resolved in inputs or any(
             out.path.exists() and log.exists() and os.path.samefile(out.path, log)
             for log in args.logs
@@ -320,7 +326,7 @@ def write_outputs(
     try:
         for out in asked:
             fd, name = tempfile.mkstemp(
-                prefix=f".{out.path.name}.", suffix=out.path.suffix, dir=out.path.resolve().parent
+                prefix=f".{out.path.name}.", suffix=out.path.suffix, dir=_real(out.path).parent
             )
             os.close(fd)
             temp = Path(name)
@@ -354,7 +360,8 @@ def evaluate_path(path: Path, args: argparse.Namespace) -> Evaluation:
     log = read_log(path, topics=metric_topics)
     if log.truncated and not args.partial:
         raise LogError(
-            f"{path}: truncated log (its writer stopped before finishing); "
+            f"{path}: truncated log (its writer stopped before finishing, or the file is "
+            f"damaged there: {log.cut}); "
             "--partial scores the complete periods it holds, "
             f"python -m recorder.recover {path} rewrites it as a complete log"
         )

@@ -15,6 +15,7 @@ from __future__ import annotations
 import functools
 import json
 import os
+import stat
 from collections import Counter
 from collections.abc import Callable, Container, Iterator
 from dataclasses import dataclass, field
@@ -158,6 +159,7 @@ class LogMessage:
 WRONG_AGENTS = "wrong-agents"  # a world state of another number of rovers than the run's
 BEYOND_RUN = "beyond-run"  # a step index larger than the run's steps
 FAR_AWAY = "far-away"  # a position beyond MAX_POSITION, which no rover reaches
+CONFLICTING = "conflicting"  # a state of a step that has another, different state
 MAX_POSITION = 1e15  # shape units; its square still sums without overflow in the metric
 
 
@@ -167,14 +169,15 @@ class RunLog:
 
     The reading methods (``states``, ``telemetry``, ``events``) skip a message that does
     not decode, or that cannot belong to the run (a state of the wrong number of rovers,
-    a step beyond the run's last, a position beyond MAX_POSITION), and count it in
-    ``rejected``.
+    a step beyond the run's last, a position beyond MAX_POSITION, states of one step that
+    disagree), and count it in ``rejected``.
     """
 
     path: Path
     config: RunConfig
     messages: list[LogMessage] = field(default_factory=list)
     truncated: bool = False
+    cut: str = ""  # where truncated: the error at which the log stops
 
     def on(self, topic: str) -> Iterator[LogMessage]:
         """The messages of one topic, in file order."""
@@ -191,12 +194,13 @@ class RunLog:
     def _rejected(self) -> dict[str, Counter[str]]:
         return {}
 
-    def _reject(self, kind: str, reason: str) -> None:
-        self._rejected.setdefault(kind, Counter())[reason] += 1
+    def _reject(self, kind: str, reason: str, count: int = 1) -> None:
+        self._rejected.setdefault(kind, Counter())[reason] += count
 
     @functools.cached_property
     def _states(self) -> tuple[WorldState, ...]:
         seen: dict[int, WorldState] = {}
+        conflicting: set[int] = set()
         n = self.config.n_agents
         for m in self.on(keys.world_state(self.config.run_id)):
             state = self._decode(WorldState, m, "state")
@@ -208,12 +212,19 @@ class RunLog:
                 self._reject("state", BEYOND_RUN)
             elif not all(abs(x) <= MAX_POSITION and abs(y) <= MAX_POSITION for x, y in state.pos):
                 self._reject("state", FAR_AWAY)
+            elif state.k in conflicting:
+                self._reject("state", CONFLICTING)
             else:
-                seen.setdefault(state.k, state)
+                first = seen.setdefault(state.k, state)
+                if first != state:  # two worlds, or a forger: no state of this step is sure
+                    conflicting.add(state.k)
+                    del seen[state.k]
+                    self._reject("state", CONFLICTING, 2)
         return tuple(seen[k] for k in sorted(seen))
 
     def states(self) -> list[WorldState]:
-        """The world states in step order (a repeated step keeps its first state)."""
+        """The world states in step order: a step repeated with the same state keeps one; a
+        step whose states differ keeps none (each is counted as CONFLICTING)."""
         return list(self._states)
 
     def telemetry(self, agent: int) -> list[Telemetry]:
@@ -324,9 +335,9 @@ class LogReader:
 
     def __init__(self, path: str | Path) -> None:
         self.path = Path(path)
-        if not self.path.is_file():
-            raise LogError(f"{self.path}: no such file")
+        check_input(self.path)
         self.truncated = False
+        self.cut = ""  # why a pass ended early: the error where the log stops
         self._config: RunConfig | None = None
 
     @property
@@ -379,6 +390,22 @@ class LogReader:
                         f"{self.path}: not an MCAP log ({type(exc).__name__}: {exc})"
                     ) from exc
                 self.truncated = True
+                self.cut = f"{type(exc).__name__}: {exc}" if str(exc) else type(exc).__name__
+
+
+def check_input(path: Path) -> None:
+    """LogError naming why ``path`` cannot be read as a log: missing, a loop of symbolic
+    links, a directory, not a regular file (a FIFO or a device would never end)."""
+    try:
+        mode = path.stat().st_mode
+    except FileNotFoundError:
+        raise LogError(f"{path}: no such file") from None
+    except OSError as exc:  # ELOOP: a symbolic link loop; EACCES; ENAMETOOLONG ...
+        raise LogError(f"{path}: cannot be read: {exc.strerror or exc}") from None
+    if stat.S_ISDIR(mode):
+        raise LogError(f"{path}: is a directory, not a log")
+    if not stat.S_ISREG(mode):
+        raise LogError(f"{path}: not a regular file (a log is an MCAP file)")
 
 
 def read_log(
@@ -389,7 +416,11 @@ def read_log(
     reader = LogReader(path)
     messages = list(reader.messages(None if topics is None else topics(reader.config)))
     return RunLog(
-        path=reader.path, config=reader.config, messages=messages, truncated=reader.truncated
+        path=reader.path,
+        config=reader.config,
+        messages=messages,
+        truncated=reader.truncated,
+        cut=reader.cut,
     )
 
 

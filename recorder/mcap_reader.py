@@ -24,17 +24,25 @@ length, text that is not UTF-8) the reference takes over: ``breakup_chunk`` for 
 chunk's records, ``StreamReader`` from that record on for the file's, which give what
 they give and raise what they raise. ``reference_records`` is the slow obvious twin,
 the reference's records mapped to the same tuples; the tests compare the two.
+
+Bounds (both readers, so that a crafted file costs what its bytes are): a record may be
+at most RECORD_LIMIT bytes long and a chunk may decompress to at most RECORD_LIMIT bytes
+(the recorder's chunks are about 1 MiB); beyond that ``TooLarge`` (an McapError) is
+raised before anything is allocated, whatever the chunk's record or its zstd frame
+claims. A run of zero bytes (opcode 0, length 0: records of nothing, 9 bytes each) is
+passed over at once, as the reference would pass over each of them.
 """
 
 from __future__ import annotations
 
 import io
+import re
 import struct
 from collections.abc import Callable, Iterator
 from typing import IO
 
 from mcap.data_stream import ReadDataStream
-from mcap.exceptions import McapError, UnsupportedCompressionError
+from mcap.exceptions import McapError, RecordLengthLimitExceeded, UnsupportedCompressionError
 from mcap.opcode import Opcode
 from mcap.records import (
     Attachment,
@@ -53,7 +61,7 @@ from mcap.records import (
     Statistics,
     SummaryOffset,
 )
-from mcap.stream_reader import StreamReader, breakup_chunk, read_magic
+from mcap.stream_reader import StreamReader, read_magic
 from mcap.writer import MCAP0_MAGIC
 from zstandard import ZstdError
 
@@ -78,7 +86,7 @@ Record = tuple  # one of the three shapes of the module docstring
 # what reading a cut or damaged file raises, here and in StreamReader: a short or bad
 # record, a chunk that does not decompress, a length beyond what an index holds
 DAMAGED = (McapError, EOFError, ValueError, OSError, struct.error, OverflowError, ZstdError)
-RECORD_SIZE_LIMIT = 4 * 2**30  # StreamReader's default record_size_limit
+RECORD_LIMIT = 64 * 2**20  # bytes: a record's length, and a chunk's decompressed size
 FIRST_PIECE = 64 * 1024  # enough for the header and the run metadata (LogReader.config)
 PIECE = 4 * 1024 * 1024
 MAX_READ = 64 * 1024 * 1024  # one read's most, so a huge length of a cut file allocates no more
@@ -126,9 +134,83 @@ def _from_reference(records: Iterator[McapRecord]) -> Iterator[Record]:
             yield out
 
 
+class TooLarge(McapError):
+    """A chunk that would decompress to more than RECORD_LIMIT bytes."""
+
+
+def decompressed(compression: str, data: bytes, uncompressed_size: int) -> bytes:
+    """A chunk's records, decompressed as the reference does (``get_chunk_data_stream``),
+    but TooLarge, before any allocation, for more than RECORD_LIMIT bytes: the zstd
+    frame's content size where it gives one, else the chunk's ``uncompressed_size``
+    (which the reference then allocates)."""
+    if compression == "zstd":
+        if zstandard is None:
+            raise UnsupportedCompressionError("zstandard")
+        try:
+            claimed = zstandard.frame_content_size(data)  # -1: the frame does not say
+        except ZstdError:  # no frame: decompress raises its own error, allocating nothing
+            return zstandard.decompress(data, uncompressed_size)
+        size = uncompressed_size if claimed < 0 else claimed
+        if size > RECORD_LIMIT:
+            raise TooLarge(
+                f"a chunk that decompresses to {size} bytes, more than {RECORD_LIMIT} "
+                "(no chunk of a run log is so large)"
+            )
+        return zstandard.decompress(data, uncompressed_size)
+    if compression == "lz4":
+        if lz4 is None:
+            raise UnsupportedCompressionError("lz4")
+        return lz4.decompress(data)
+    return data  # "" (and, as in the reference, any other name): the records as they are
+
+
+def _reference_chunk(chunk: Chunk) -> list[McapRecord]:
+    """The reference's records of a chunk, decompressed within the bounds."""
+    return _breakup(decompressed(chunk.compression, chunk.data, chunk.uncompressed_size))
+
+
+_ZERO_RECORD = bytes(9)
+
+
+def _breakup(data: bytes) -> list[McapRecord]:
+    """The records of decompressed chunk ``data`` as the reference's ``breakup_chunk``
+    reads them (its loop, its record classes), runs of zero records passed over at once."""
+    stream = ReadDataStream(io.BytesIO(data))
+    records: list[McapRecord] = []
+    while stream.count < len(data):
+        p = stream.count
+        if data[p : p + 9] == _ZERO_RECORD:
+            stream.read(_past_zeros(data, p) - p)
+            continue
+        opcode = stream.read1()
+        length = stream.read8()
+        if opcode == Opcode.CHANNEL:
+            records.append(Channel.read(stream))
+        elif opcode == Opcode.MESSAGE:
+            records.append(Message.read(stream, length))
+        elif opcode == Opcode.SCHEMA:
+            records.append(Schema.read(stream))
+        else:
+            stream.read(length)
+    return records
+
+
+def reference_stream(stream: IO[bytes], skip_magic: bool = False) -> Iterator[McapRecord]:
+    """``StreamReader``'s records, with the bounds of the module docstring (its own
+    ``record_size_limit``; its chunks taken whole and broken up by ``_reference_chunk``)."""
+    reader = StreamReader(
+        stream, skip_magic=skip_magic, emit_chunks=True, record_size_limit=RECORD_LIMIT
+    )
+    for record in reader.records:
+        if isinstance(record, Chunk):
+            yield from _reference_chunk(record)
+        else:
+            yield record
+
+
 def reference_records(stream: IO[bytes]) -> Iterator[Record]:
     """The records of ``read_records``, read by ``StreamReader`` (the reference)."""
-    return _from_reference(iter(StreamReader(stream, skip_magic=False).records))
+    return _from_reference(reference_stream(stream))
 
 
 class _Overrun(Exception):
@@ -188,7 +270,7 @@ class _Rest:
 def _by_reference(head: bytes, stream: IO[bytes]) -> Iterator[Record]:
     """The records from here on as the reference reads them (it raises where it raises).
     ``skip_magic`` only skips the opening magic: the one after the footer is still read."""
-    return _from_reference(iter(StreamReader(_Rest(head, stream), skip_magic=True).records))
+    return _from_reference(reference_stream(_Rest(head, stream), skip_magic=True))
 
 
 class _Pieces:
@@ -235,12 +317,17 @@ def read_records(stream: IO[bytes]) -> Iterator[Record]:
                 yield from _by_reference(buf[pos:], stream)
                 return
         opcode, length = _HEAD.unpack_from(buf, pos)
+        if opcode == 0 and length == 0:  # zeros: passed over at once (module docstring)
+            pos = _past_zeros(buf, pos)
+            continue
+        if length > RECORD_LIMIT:
+            raise RecordLengthLimitExceeded(opcode, length, RECORD_LIMIT)  # as the reference
         end = pos + 9 + length
-        if end > len(buf) and length <= RECORD_SIZE_LIMIT:
+        if end > len(buf):
             pos = pieces.hold(pos, end)
             buf = pieces.buf
             end = pos + 9 + length
-        if end > len(buf) or length > RECORD_SIZE_LIMIT:
+        if end > len(buf):
             yield from _by_reference(buf[pos:], stream)
             return
         start = pos + 9
@@ -249,9 +336,9 @@ def read_records(stream: IO[bytes]) -> Iterator[Record]:
             if data is None:
                 yield from _by_reference(buf[pos:], stream)
                 return
-            records = _chunk_records(data)
-            if records is None:
-                records = _from_reference(iter(breakup_chunk(_raw_chunk(data))))
+            records, rest = _chunk_records(data)
+            if rest is not None:  # the reference from there on (raising: none of the chunk's)
+                records += _from_reference(_breakup(data[rest:]))
             yield from records
         elif opcode == _MESSAGE_INDEX:
             if not _index_fits(buf, start, end):
@@ -307,33 +394,23 @@ def _chunk_data(buf: bytes, start: int, end: int) -> bytes | None:
     (data_length,) = _U64.unpack_from(buf, data_start - 8)
     if data_start + data_length > end:
         return None
-    data = buf[data_start : data_start + data_length]
-    if compression == "zstd":
-        if zstandard is None:
-            raise UnsupportedCompressionError("zstandard")
-        return zstandard.decompress(data, uncompressed_size)
-    if compression == "lz4":
-        if lz4 is None:
-            raise UnsupportedCompressionError("lz4")
-        return lz4.decompress(data)
-    return data  # "" (and, as in the reference, any other name): the records as they are
+    return decompressed(compression, buf[data_start : data_start + data_length], uncompressed_size)
 
 
-def _raw_chunk(data: bytes) -> Chunk:
-    """A chunk of already decompressed records, for the reference's ``breakup_chunk``."""
-    return Chunk(
-        compression="",
-        data=data,
-        message_start_time=0,
-        message_end_time=0,
-        uncompressed_crc=0,
-        uncompressed_size=len(data),
-    )
+_NONZERO = re.compile(rb"[^\x00]")
 
 
-def _chunk_records(data: bytes) -> list[Record] | None:
-    """A decompressed chunk's channels and messages; None at anything the reference
-    would read otherwise (a record cut by the chunk's end, fields that do not fill it)."""
+def _past_zeros(data: bytes, p: int) -> int:
+    """Past the whole 9-byte records of zeros from ``p`` (where one starts)."""
+    found = _NONZERO.search(data, p)
+    q = len(data) if found is None else found.start()
+    return p + (q - p) // 9 * 9
+
+
+def _chunk_records(data: bytes) -> tuple[list[Record], int | None]:
+    """A decompressed chunk's channels and messages, and None; or those before the first
+    record the reference would read otherwise (cut by the chunk's end, fields that do not
+    fill it), and where that record starts."""
     out: list[Record] = []
     append = out.append
     unpack = _HEAD_AND_MESSAGE.unpack_from
@@ -345,21 +422,24 @@ def _chunk_records(data: bytes) -> list[Record] | None:
         elif p + 9 <= n:
             opcode, length = _HEAD.unpack_from(data, p)
         else:
-            return None
+            return out, p
+        if opcode == 0 and length == 0:
+            p = _past_zeros(data, p)
+            continue
         end = p + 9 + length
         if end > n:
-            return None
+            return out, p
         if opcode == MESSAGE:  # (a whole message of 22 bytes or more took the first unpack)
             if length < _MESSAGE_FIXED:
-                return None
+                return out, p
             append((MESSAGE, channel_id, log_time, data[p + 9 + _MESSAGE_FIXED : end]))
         elif opcode == CHANNEL:
             channel = _parse(Channel.read, data, p + 9, end, exact=True)
             if channel is None:
-                return None
+                return out, p
             append((CHANNEL, channel.id, channel.topic))
         elif opcode == Opcode.SCHEMA:
             if _parse(Schema.read, data, p + 9, end, exact=True) is None:
-                return None
+                return out, p
         p = end
-    return out
+    return out, None

@@ -59,6 +59,7 @@ __all__ = [
     "evaluate_log",
     "ending_notes",
     "gap_periods",
+    "gap_ranges",
     "metric_topics",
     "period_curves",
     "refine",
@@ -91,9 +92,9 @@ def complete_periods(ks: np.ndarray, pos: np.ndarray, tau: np.ndarray, period: i
     if period < 1:
         raise EvaluationError(f"a period must be at least one step, got {period}")
     row = {int(k): j for j, k in enumerate(ks)}
-    last = int(np.max(ks)) if len(ks) else -1
+    held = np.unique(np.asarray(ks, dtype=np.int64) // period)  # the periods holding a state
     out = []
-    for s in range(1, last // period + 2):
+    for s in (int(j) + 1 for j in held if j >= 0):  # never the empty ones (a log's gap)
         k0 = (s - 1) * period
         rows = [row.get(k) for k in range(k0, k0 + period)]
         if any(r is None for r in rows):
@@ -127,6 +128,36 @@ def gap_periods(ks: np.ndarray, period: int) -> list[tuple[int, int]]:
     have[present] = True
     missing = np.bincount(np.flatnonzero(~have) // period)
     return [(int(i) + 1, int(n)) for i, n in enumerate(missing) if n]
+
+
+def gap_ranges(ks: np.ndarray, period: int) -> list[tuple[int, int, int]]:
+    """``gap_periods`` with consecutive periods merged: (first s, last s, states missing),
+    in time and memory of the number of states, however far apart they lie (a state at
+    step 10^9 of a log that holds 300 is one range of 10^7 periods)."""
+    if period < 1:
+        raise EvaluationError(f"a period must be at least one step, got {period}")
+    present = np.unique(np.asarray(ks, dtype=np.int64))
+    if not len(present):
+        return []
+    last = int(present[-1])
+    held, counts = np.unique(present // period, return_counts=True)
+    runs: list[list[int]] = []
+
+    def add(first: int, end: int, missing: int) -> None:
+        if runs and runs[-1][1] == first - 1:
+            runs[-1][1], runs[-1][2] = end, runs[-1][2] + missing
+        else:
+            runs.append([first, end, missing])
+
+    before = -1  # the last period (0-based) that holds a state
+    for j, count in zip(held.tolist(), counts.tolist()):
+        if j > before + 1:  # periods before+1 .. j-1 hold none
+            add(before + 2, j, (j - before - 1) * period)
+        expected = period if j < last // period else last - j * period + 1
+        if count < expected:
+            add(j + 1, j + 1, expected - count)
+        before = j
+    return [(a, b, n) for a, b, n in runs]
 
 
 def unwrap_phase(tau: np.ndarray) -> np.ndarray:
@@ -163,6 +194,18 @@ def period_curves(
     return checked_batches(traj, shape.points(phases))
 
 
+ONE_POINT = "every rover stays on one point (a shape shrunk to it fits with d = 0)"
+POINT_TOLERANCE = 1e-9  # of the positions' magnitude (at least 1 shape unit)
+
+
+def on_one_point(positions: np.ndarray) -> bool:
+    """True if every position (..., 2) is one point: the fit would shrink the shape to it
+    (e = 0) and score d = 0, a perfect score that says nothing of the shape."""
+    xy = positions.reshape(-1, 2)
+    spread = float(np.max(np.ptp(xy, axis=0)))
+    return spread <= POINT_TOLERANCE * max(1.0, float(np.max(np.abs(xy))))
+
+
 @dataclass(frozen=True)
 class PeriodScore:
     """d(s) of one period, with its transform and the agents it covers."""
@@ -176,6 +219,7 @@ class PeriodScore:
     excluded: tuple[int, ...]
     per_agent: dict[int, float] = field(default_factory=dict)
     evaluations: int = 0
+    why: str = ""  # why a period of scored agents has no score (d None), where it is known
 
     def to_dict(self) -> dict:
         """The JSON record: period, d, e, theta, x_t, y_t, then the details."""
@@ -208,6 +252,11 @@ def score_period(
     if not period.agents:
         return PeriodScore(period.index, period.k0, period.k1, None, None, (), period.excluded)
     idx = list(period.agents)
+    if on_one_point(period.positions[idx]):
+        return PeriodScore(
+            period.index, period.k0, period.k1, None, None, period.agents, period.excluded,
+            why=ONE_POINT,
+        )  # fmt: skip
     traj, gamma = period_curves(shape, period.positions[idx], period.tau[idx])
     fit = fit_similarity(traj, gamma, effort=effort, seed=seed)
     evaluations = fit.evaluations
@@ -245,6 +294,7 @@ class RunData:
     tau: np.ndarray  # (T, N)
     truncated: bool
     silent: tuple[int, ...]  # agents without any telemetry
+    cut: str = ""  # where truncated: the error at which the log stops
     rejected: dict[str, dict[str, int]] = field(default_factory=dict)  # skipped messages
     quarantined: int = 0  # messages on the recorder's quarantine channel (never read)
     ending: tuple[str, ...] = ()  # how the run ended, where it did not end complete
@@ -254,9 +304,9 @@ class RunData:
         return run_label(self.config)
 
     @property
-    def gaps(self) -> list[tuple[int, int]]:
-        """(period, states missing) of the periods a gap in the log took."""
-        return gap_periods(self.ks, self.config.period)
+    def gaps(self) -> list[tuple[int, int, int]]:
+        """(first period, last period, states missing) of each gap in the log."""
+        return gap_ranges(self.ks, self.config.period)
 
 
 def run_label(config: RunConfig) -> str:
@@ -279,7 +329,7 @@ def ending_notes(log: RunLog) -> tuple[str, ...]:
     if summaries:
         try:
             loaded = json.loads(summaries[-1].detail)
-        except ValueError:
+        except (ValueError, RecursionError):  # not JSON, or nested past the parser's depth
             loaded = None
         if isinstance(loaded, dict):
             summary = loaded
@@ -352,23 +402,18 @@ def run_data(log: RunLog) -> RunData:
         tau=tau,
         truncated=log.truncated,
         silent=silent,
+        cut=log.cut,
         rejected=log.rejected,
         quarantined=quarantined(log),
         ending=ending_notes(log),
     )
 
 
-def _gap_text(gaps: list[tuple[int, int]], period: int) -> str:
-    """ "2 (30 of 100), 5..9 (420 of 500)": consecutive periods of a gap as one range."""
-    runs: list[list[int]] = []  # [first, last, missing]
-    for s, n in gaps:
-        if runs and runs[-1][1] == s - 1:
-            runs[-1][1], runs[-1][2] = s, runs[-1][2] + n
-        else:
-            runs.append([s, s, n])
+def _gap_text(gaps: list[tuple[int, int, int]], period: int) -> str:
+    """ "2 (30 of 100), 5..9 (420 of 500)": the ranges of ``gap_ranges``."""
     return ", ".join(
         f"{a} ({n} of {period})" if a == b else f"{a}..{b} ({n} of {(b - a + 1) * period})"
-        for a, b, n in runs
+        for a, b, n in gaps
     )
 
 
@@ -394,7 +439,7 @@ class Evaluation:
         run = self.run
         notes = list(run.ending)
         if run.truncated:
-            notes.append("truncated log: read up to its last complete chunk")
+            notes.append(f"truncated log: read up to its last complete chunk ({run.cut})")
         if run.rejected:
             total = sum(n for reasons in run.rejected.values() for n in reasons.values())
             notes.append(f"{total} bad messages skipped ({_counts(run.rejected)})")
@@ -413,7 +458,9 @@ class Evaluation:
         silent = set(run.silent)
         for score in self.scores:
             lost = [i for i in score.excluded if i not in silent]
-            if score.d is None and score.agents:
+            if score.why:
+                notes.append(f"period {score.period}: {score.why}: no score")
+            elif score.d is None and score.agents:
                 notes.append(f"period {score.period}: the fit is not finite: no score")
             elif score.d is None:
                 notes.append(f"period {score.period}: no agent has telemetry throughout: no score")

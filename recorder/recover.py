@@ -25,10 +25,10 @@ from pathlib import Path
 from typing import IO
 
 from mcap.records import Channel, DataEnd, Header, Message, Metadata, Schema
-from mcap.stream_reader import StreamReader
 
-from recorder.errors import RecorderError
-from recorder.mcap_reader import DAMAGED
+from recorder.errors import LogError, RecorderError
+from recorder.log import check_input
+from recorder.mcap_reader import DAMAGED, reference_stream
 from recorder.mcap_writer import FastWriter
 
 
@@ -54,7 +54,7 @@ def complete_records(
     start, so none of its messages is given. ``scan`` is filled in as reading goes.
     RecoverError if the stream does not start as an MCAP file.
     """
-    records = iter(StreamReader(stream, skip_magic=False).records)
+    records = reference_stream(stream)  # StreamReader's, within the reader's bounds
     started = False
     while True:
         try:
@@ -85,12 +85,15 @@ def default_out(path: Path) -> Path:
 def recover(path: str | Path, out: str | Path, *, force: bool = False) -> Scan:
     """Write the complete records of log ``path`` into a complete MCAP file ``out``."""
     path, out = Path(path), Path(out)
-    if not path.is_file():
-        raise RecoverError(f"{path}: no such file")
+    try:
+        check_input(path)
+    except LogError as exc:
+        raise RecoverError(str(exc)) from None
     if out.is_dir():
         raise RecoverError(f"--out {out} is a directory")
     if out.exists() and not force:
-        what = "the input" if out.resolve() == path.resolve() else "a file that exists"
+        same = os.path.realpath(out) == os.path.realpath(path)
+        what = "the input" if same else "a file that exists"
         raise RecoverError(f"--out {out} is {what}: give --force to write over it")
     scan = Scan()
     temporary = out.with_name(f".{out.name}.{os.getpid()}.partial")

@@ -13,8 +13,12 @@ and a line to its predecessor i + 1 mod N, one colour per agent (the colour map 
 the current period's d(s).
 
 Timing: ``--speed S`` is in run steps per second of video, so a frame advances S / fps
-steps (default S = fps: one step a frame, which at the default dt = 0.05 s and 20 fps is
-the emulated time's own pace); S < fps repeats steps (slow motion).
+steps; S < fps repeats steps (slow motion). By default the whole run (the steps shown)
+plays in about DEFAULT_SECONDS (20 s): S = steps / 20, but never under one step a frame
+(a run of at most 20 s at one step a frame plays at that pace). ``--every-step`` is
+S = fps: one frame a step, which at the default dt = 0.05 s and 20 fps is the emulated
+time's own pace. A video of more than MAX_FRAMES frames is refused before anything is
+drawn.
 
 Frames are drawn by blitting: the axes, labels, colour bar and legend are drawn once, and
 each frame restores that background and draws only the moving artists (updated in place).
@@ -54,7 +58,7 @@ from agents.errors import ShapeError
 from agents.shapes import shape_from_spec
 from bus.runconfig import RunConfig
 from recorder.errors import EvaluationError, RecorderError
-from recorder.log import LogReader, read_log
+from recorder.log import LogReader, check_input, read_log
 from recorder.metric import PeriodScore, evaluate_log, metric_topics, run_data, run_label
 from recorder.plots import SHAPE_SAMPLES, _agent_ticks, agent_colours
 
@@ -65,6 +69,8 @@ STILL_FORMATS = ("png", "pdf", "svg")  # what matplotlib's Agg canvas writes by 
 DEFAULT_FPS = 20
 MAX_FPS = 60
 MAX_GIF_FPS = 50  # GIF frame times are in 1/100 s; viewers slow shorter frames down
+DEFAULT_SECONDS = 20.0  # a video's length by default, whatever the run's
+MAX_FRAMES = 100_000  # a video's most frames (83 min at 20 fps; about 40 min of drawing)
 DEFAULT_TRAIL = 30  # steps
 DEFAULT_WIDTH = 800  # pixels; the height is HEIGHT_RATIO of it
 MIN_WIDTH, MAX_WIDTH = 240, 3840
@@ -81,11 +87,21 @@ class RenderError(RecorderError):
 # ---------------------------------------------------------------- the pure core
 
 
+def frame_count(first: int, last: int, fps: float, speed: float) -> int:
+    """The number of frames of ``frame_steps``."""
+    return int(math.floor((last - first) / (speed / fps) + 1e-9)) + 1
+
+
 def frame_steps(first: int, last: int, fps: float, speed: float) -> np.ndarray:
     """The step each frame shows: ``first`` then every ``speed / fps`` steps, up to ``last``."""
-    per_frame = speed / fps
-    count = int(math.floor((last - first) / per_frame + 1e-9)) + 1
-    return first + np.floor(np.arange(count) * per_frame + 1e-9).astype(np.int64)
+    count = frame_count(first, last, fps, speed)
+    return first + np.floor(np.arange(count) * (speed / fps) + 1e-9).astype(np.int64)
+
+
+def default_speed(first: int, last: int, fps: float) -> float:
+    """Steps a second of video that show steps ``first``..``last`` in about
+    DEFAULT_SECONDS, never under one step a frame (fps)."""
+    return max(float(fps), (last - first) / DEFAULT_SECONDS)
 
 
 def fit_for_step(scores: Sequence[PeriodScore], k: int) -> PeriodScore | None:
@@ -138,7 +154,7 @@ def read_scene(path: Path, *, effort: float = 1.0) -> Scene:
     log = read_log(path, topics=metric_topics)
     if log.truncated:
         print(
-            f"render: note: {path} is truncated: drawn up to its last complete chunk",
+            f"render: note: {path} is truncated ({log.cut}): drawn up to its last complete chunk",
             file=sys.stderr,
         )
     data = run_data(log)  # EvaluationError: no state channel, no telemetry at all
@@ -525,8 +541,16 @@ def build_parser() -> argparse.ArgumentParser:
         type=_number(1e-3, 1e6),
         metavar="S",
         help="run steps per second of video: each frame advances S / fps steps (S < fps "
-        "repeats steps); S * dt is the speed-up over the emulated time (default: the fps, "
-        "one step a frame)",
+        "repeats steps); S * dt is the speed-up over the emulated time (default: the steps "
+        f"shown / {DEFAULT_SECONDS:g}, a video of about {DEFAULT_SECONDS:g} s, and at least "
+        "the fps: one step a frame)",
+    )
+    parser.add_argument(
+        "--every-step",
+        action="store_true",
+        help="one frame a step (--speed equal to the fps): at the default dt and fps, the "
+        "emulated time's own pace (default: the whole run in about "
+        f"{DEFAULT_SECONDS:g} s)",
     )
     parser.add_argument(
         "--from", dest="first", type=_number(0, 10**9, True), metavar="K",
@@ -564,6 +588,11 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+def _real(path: Path) -> Path:
+    """The path with its links resolved as far as they go (a loop is left as it is)."""
+    return Path(os.path.realpath(path))
+
+
 def check_output(args: argparse.Namespace) -> None:
     """RenderError if --out cannot or must not be written, or the options do not fit it."""
     out, log = args.out, args.log
@@ -575,19 +604,22 @@ def check_output(args: argparse.Namespace) -> None:
             if getattr(args, name) is not None:
                 option = {"first": "--from", "last": "--to", "speed": "--speed"}[name]
                 raise RenderError(f"{option} is for videos; --step draws one step")
+        if args.every_step:
+            raise RenderError("--every-step is for videos; --step draws one step")
+    elif args.every_step and args.speed is not None:
+        raise RenderError("--every-step is --speed equal to the fps: give one of them")
     elif suffix not in VIDEO_FORMATS:
         raise RenderError(f"--out {out}: a video is a .mp4 or .gif file (or give --step K)")
     if suffix == "gif" and args.fps > MAX_GIF_FPS:
         raise RenderError(f"--fps {args.fps}: a GIF plays at most {MAX_GIF_FPS} frames a second")
-    if not log.is_file():
-        raise RenderError(f"{log}: no such file")
-    if out.exists() and os.path.samefile(out, log) or out.resolve() == log.resolve():
+    check_input(log)
+    if out.exists() and os.path.samefile(out, log) or _real(out) == _real(log):
         raise RenderError(f"--out {out}: is the input log; render never writes over it")
     if out.is_dir():
         raise RenderError(f"--out {out}: is a directory, not a file")
     if out.exists() and not args.force:
         raise RenderError(f"--out {out}: exists; --force writes over it")
-    parent = out.resolve().parent
+    parent = _real(out).parent
     if not parent.is_dir():
         raise RenderError(f"--out {out}: no such directory {parent}")
     if not os.access(parent, os.W_OK | os.X_OK):
@@ -610,7 +642,18 @@ def video_steps(args: argparse.Namespace, scene: Scene) -> np.ndarray:
         raise RenderError(
             f"the log's states end at step {int(scene.ks[-1])}: nothing to show from {first}"
         )
-    return frame_steps(first, last, args.fps, args.fps if args.speed is None else args.speed)
+    if args.speed is not None:
+        speed = args.speed
+    else:
+        speed = args.fps if args.every_step else default_speed(first, last, args.fps)
+    count = frame_count(first, last, args.fps, speed)
+    if count > MAX_FRAMES:
+        raise RenderError(
+            f"steps {first} to {last} at {speed:g} steps a second make {count} frames "
+            f"({count / args.fps / 3600:.1f} h of video), more than {MAX_FRAMES}: give a "
+            "larger --speed, or --from and --to"
+        )
+    return frame_steps(first, last, args.fps, speed)
 
 
 def main(argv: Sequence[str] | None = None) -> int:
@@ -622,7 +665,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         check_steps(args, LogReader(args.log).config)
         scene = read_scene(args.log, effort=args.effort)
         fd, name = tempfile.mkstemp(
-            prefix=f".{args.out.name}.", suffix=args.out.suffix, dir=args.out.resolve().parent
+            prefix=f".{args.out.name}.", suffix=args.out.suffix, dir=_real(args.out).parent
         )
         os.close(fd)
         temp = Path(name)

@@ -52,6 +52,7 @@ DRAIN_POLL = 0.02  # seconds between looks at the TCP queues after the last mess
 DRAIN_QUIET = 5  # looks in a row with nothing in flight (Zenoh's own queue drains meanwhile)
 DRAIN_STUCK = 30.0  # seconds without progress: a subscriber that reads no more is left
 NAME = "replay"
+MAX_PAUSE = 5.0  # seconds of replay between two messages: a longer gap in the log is cut to it
 
 
 class ReplayError(RecorderError):
@@ -115,11 +116,24 @@ def select(messages: Iterable[LogMessage], selection: Selection) -> list[LogMess
 
 
 def due_times(messages: Sequence[LogMessage], speed: float) -> list[float]:
-    """Seconds after the start at which each message is due (all 0 at ``speed`` 0)."""
+    """Seconds after the start at which each message is due (all 0 at ``speed`` 0); a
+    pause between two messages is at most MAX_PAUSE (``long_pauses`` counts them)."""
     if speed == 0 or not messages:
         return [0.0] * len(messages)
-    t0 = messages[0].log_time
-    return [(m.log_time - t0) / 1e9 / speed for m in messages]
+    due, t, previous = [], 0.0, messages[0].log_time
+    for m in messages:
+        t += min((m.log_time - previous) / 1e9 / speed, MAX_PAUSE)
+        previous = m.log_time
+        due.append(t)
+    return due
+
+
+def long_pauses(messages: Sequence[LogMessage], speed: float) -> int:
+    """The pauses longer than MAX_PAUSE that ``due_times`` cuts short."""
+    if speed == 0:
+        return 0
+    limit = MAX_PAUSE * speed * 1e9
+    return sum(1 for a, b in zip(messages, messages[1:]) if b.log_time - a.log_time > limit)
 
 
 # --- the shell: publishing ---------------------------------------------------------------------
@@ -223,7 +237,9 @@ def run(cfg: ReplayConfig, stop: StopFlag) -> int:
     messages = select(reader.messages(), cfg.selection)
     if reader.truncated:
         log(
-            NAME, f"{cfg.path}: the log ends early (its writer was killed): replaying what is there"
+            NAME,
+            f"{cfg.path}: the log ends early (its writer was killed, or the file is damaged "
+            f"there: {reader.cut}): replaying what is there",
         )
     ranged = cfg.selection.start is not None or cfg.selection.stop is not None
     if ranged and not any(message_step(m.data) is not None for m in messages):
@@ -232,6 +248,9 @@ def run(cfg: ReplayConfig, stop: StopFlag) -> int:
         raise ReplayError(
             f"{cfg.path}: no message of run {run_id!r} is selected (see --from, --to, --topics)"
         )
+    cut = long_pauses(messages, cfg.speed)
+    if cut:
+        log(NAME, f"{cut} pause(s) of the log longer than {MAX_PAUSE:g} s: each cut to that")
     with open_bus(cfg.bus, stop) as session, contextlib.ExitStack() as viewing:
         live = None if cfg.view is None else viewing.enter_context(LiveView(cfg.view))
         if live is not None:

@@ -18,6 +18,7 @@ from deploy.inproc import run_inproc
 from recorder.evaluate import build_parser, main
 from recorder.log import (
     BEYOND_RUN,
+    CONFLICTING,
     FAR_AWAY,
     WRONG_AGENTS,
     LogReader,
@@ -25,7 +26,7 @@ from recorder.log import (
     quarantine_topic,
     read_log,
 )
-from recorder.metric import evaluate_log, gap_periods
+from recorder.metric import evaluate_log, gap_periods, gap_ranges
 
 RUN = "faults"
 EFFORT = 0.2  # a short search: the tests compare scores, not their quality
@@ -101,11 +102,26 @@ def test_malformed_messages_are_skipped_counted_and_noted(base, clean, tmp_path)
     assert any(n.startswith("5 bad messages skipped (event:") for n in notes), notes
 
 
-def test_a_repeated_step_keeps_the_first_state(base, clean, tmp_path):
-    late = moved(state_at(base, 150))
-    path = rewrite(base, tmp_path / "repeat.mcap", extra=[(STATE, 10**12, late.encode())])
-    assert state_at(path, 150) == state_at(base, 150)
+def test_a_step_repeated_with_the_same_state_keeps_it(base, clean, tmp_path):
+    again = state_at(base, 150)
+    path = rewrite(base, tmp_path / "repeat.mcap", extra=[(STATE, 10**12, again.encode())])
+    assert state_at(path, 150) == again
+    assert read_log(path).rejected == {}
     assert scores(path)[0] == clean
+
+
+def test_states_that_disagree_for_a_step_keep_none_and_say_so(base, clean, tmp_path):
+    """The first one won, silently, before: now neither is trusted, the step is a gap."""
+    late = moved(state_at(base, 150))
+    path = rewrite(base, tmp_path / "conflict.mcap", extra=[(STATE, 10**12, late.encode())])
+    log = read_log(path)
+    assert 150 not in [s.k for s in log.states()]
+    assert log.rejected == {"state": {CONFLICTING: 2}}
+    got, notes = scores(path)
+    assert [s["period"] for s in got] == [1, 3]  # period 2 holds step 150
+    assert got == [clean[0], clean[2]]
+    assert "2 bad messages skipped (state: conflicting 2)" in notes
+    assert "gaps in the log (states missing): periods 2 (1 of 100) not scored" in notes
 
 
 def test_the_quarantine_channel_is_never_read(base, clean, tmp_path):
@@ -236,6 +252,28 @@ def test_gap_periods_tell_a_gap_from_the_logs_end():
     assert gap_periods(ks, 100) == [(2, 30), (5, 1)]
     assert gap_periods(list(range(1001)), 100) == []  # period 11 holds one state: the end
     assert gap_periods(list(range(50, 120)), 100) == [(1, 50)]  # the recorder began late
+
+
+@pytest.mark.parametrize("seed", range(30))
+def test_gap_ranges_merge_gap_periods(seed):
+    """The fast ranges against the slow per-period list (its reference), merged."""
+    import numpy as np
+
+    rng = np.random.default_rng(seed)
+    period = int(rng.integers(1, 20))
+    ks = np.flatnonzero(rng.random(int(rng.integers(1, 400))) < rng.random())
+    merged: list[list[int]] = []
+    for s, n in gap_periods(ks, period):
+        if merged and merged[-1][1] == s - 1:
+            merged[-1][1], merged[-1][2] = s, merged[-1][2] + n
+        else:
+            merged.append([s, s, n])
+    assert gap_ranges(ks, period) == [tuple(r) for r in merged]
+
+
+def test_gap_ranges_of_a_state_far_beyond_the_others_are_one_range():
+    ks = [*range(300), 10**9]
+    assert gap_ranges(ks, 100) == [(4, 10**7, 10**9 - 300)]
 
 
 # --- the lazy reader ---------------------------------------------------------------------------

@@ -1,0 +1,108 @@
+"""The offline tools' command lines on hostile logs (issue 19 item 10), each a real
+process: it ends in seconds with exit status 0 and its notes, or 2 and one line, never
+a traceback, and its peak memory stays bounded (measured by wait4)."""
+
+import os
+import subprocess
+import sys
+import tempfile
+import threading
+import time
+
+import pytest
+
+from tests.recorder.hostile_logs import all_hostile
+
+pytestmark = pytest.mark.processes
+
+MEMORY = 700 * 2**20  # bytes of peak RSS: the interpreter, numpy, numba, the log
+SECONDS = 120  # far above what each takes (seconds), far below what some took before (hours)
+
+
+@pytest.fixture(scope="module")
+def files(tmp_path_factory):
+    return all_hostile(tmp_path_factory.mktemp("hostile-cli"))
+
+
+def peak(args):
+    """(exit status, stdout, stderr) of ``python -m ARGS``, checking what every case must
+    hold: an end within SECONDS, no traceback, a peak RSS under MEMORY."""
+    start = time.monotonic()
+    with tempfile.TemporaryFile() as out, tempfile.TemporaryFile() as err:
+        process = subprocess.Popen(
+            [sys.executable, "-m", *map(str, args)], stdout=out, stderr=err,
+            stdin=subprocess.DEVNULL,
+        )  # fmt: skip
+        deadline = threading.Timer(SECONDS, process.kill)  # by its pid: this test's own
+        deadline.start()
+        try:
+            _pid, status, usage = os.wait4(process.pid, 0)
+        finally:
+            deadline.cancel()
+        process.returncode = os.waitstatus_to_exitcode(status)
+        out.seek(0), err.seek(0)
+        stdout, stderr = out.read().decode(), err.read().decode()
+    assert time.monotonic() - start < SECONDS
+    assert "Traceback" not in stderr, stderr
+    assert usage.ru_maxrss * 1024 < MEMORY, usage.ru_maxrss
+    return process.returncode, stdout, stderr
+
+
+def evaluate(path):
+    return peak(["recorder.evaluate", path, "--effort", "0.2", "--no-progress"])
+
+
+@pytest.mark.parametrize(
+    ("name", "words"),
+    [
+        ("tib-frame", "truncated log (its writer stopped before finishing, or the file is "
+         "damaged there: TooLarge: a chunk that decompresses to 1099511627776 bytes"),
+        ("record-over-limit", "RecordLengthLimitExceeded"),
+        ("loop", "cannot be read: Too many levels of symbolic links"),
+    ],
+)  # fmt: skip
+def test_evaluate_refuses_with_one_line(files, name, words):
+    status, out, err = evaluate(files[name])
+    assert status == 2 and out == ""
+    assert len(err.splitlines()) == 1 and words in err, err
+
+
+@pytest.mark.parametrize(
+    ("name", "note"),
+    [
+        ("deep", "note: 2 bad messages skipped (event: decode 1; state: decode 1)"),
+        ("step-1e9", "note: gaps in the log (states missing): periods 4..10000000"),
+        ("one-point", "note: period 1: every rover stays on one point"),
+        ("conflict", "note: 2 bad messages skipped (state: conflicting 2)"),
+    ],
+)
+def test_evaluate_scores_what_can_be_scored_and_notes_the_rest(files, name, note):
+    status, out, err = evaluate(files[name])
+    assert status == 0, err
+    assert note in out, out
+
+
+def test_recover_writes_up_to_the_bound_or_refuses(files, tmp_path):
+    status, out, err = peak(["recorder.recover", files["tib-frame"], "--out", tmp_path / "a"])
+    assert status == 0 and "the input was cut (TooLarge" in out, (out, err)
+    status, out, err = peak(["recorder.recover", files["loop"], "--out", tmp_path / "b"])
+    assert status == 2 and "symbolic links" in err and not (tmp_path / "b").exists()
+
+
+def test_render_shows_a_run_of_1e9_steps_in_its_default_length(files, tmp_path):
+    out = tmp_path / "v.gif"
+    args = ["recorder.render", files["step-1e9"], "--out", out, "--fps", "2", "--width", "240"]
+    status, stdout, err = peak([*args, "--no-progress"])
+    assert status == 0, err
+    assert "(41 frames, steps 0 to 1000000000, 20.5 s)" in stdout, stdout
+    status, _, err = peak([*args, "--every-step", "--force"])
+    assert status == 2 and "more than 100000" in err and len(err.splitlines()) == 1, err
+
+
+def test_replay_cuts_a_pause_of_years_short(files):
+    args = ["recorder.replay", files["step-1e9"], "--no-wait", "--quiet"]
+    status, _, err = peak([*args, "--listen", "tcp/127.0.0.1:0"])
+    assert status == 0, err
+    assert "1 pause(s) of the log longer than 5 s: each cut to that" in err
+    status, _, err = peak(["recorder.replay", files["loop"], "--no-wait"])
+    assert status == 2 and "symbolic links" in err
