@@ -368,6 +368,28 @@ def read_records(stream: IO[bytes]) -> Iterator[Record]:
         pos = end
 
 
+def chunk_at(stream: IO[bytes], offset: int) -> list[Record]:
+    """The records of the chunk record at byte ``offset`` of a seekable stream (a chunk
+    index's ``chunk_start_offset``), read within the bounds; McapError if none is there."""
+    stream.seek(offset)
+    head = stream.read(9)
+    if len(head) < 9:
+        raise McapError(f"no chunk at byte {offset}: the file ends there")
+    opcode, length = _HEAD.unpack(head)
+    if opcode != _CHUNK:
+        raise McapError(f"no chunk at byte {offset} (opcode {opcode:#04x})")
+    if length > RECORD_LIMIT:
+        raise RecordLengthLimitExceeded(opcode, length, RECORD_LIMIT)
+    body = stream.read(length)
+    data = _chunk_data(body, 0, len(body)) if len(body) == length else None
+    if data is None:
+        raise McapError(f"the chunk at byte {offset} is cut or does not parse")
+    records, rest = _chunk_records(data)
+    if rest is not None:
+        records += _from_reference(_breakup(data[rest:]))
+    return records
+
+
 def _index_fits(buf: bytes, start: int, end: int) -> bool:
     """A message index the reference reads within its record (16-byte entries while
     the array's byte length is not reached)."""
