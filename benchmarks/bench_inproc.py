@@ -79,7 +79,7 @@ def whole_process(folder: Path) -> bool:
         rate = 30 * 3000 / seconds
         record(f"--inproc, N = 30, method {method}", rate, "agent-steps/s",
                baseline="the speed bar", baseline_value=BAR, lower_is_better=False)  # fmt: skip
-        verdict = "ok" if rate >= BAR else f"BELOW the bar of {BAR:,}"
+        verdict = "ok" if rate >= BAR else f"SLOW: under the bar of {BAR:,}"
         ok &= rate >= BAR
         print(f"  method {method}: {seconds:.2f} s, {rate:,.0f} agent-steps/s ({verdict})")
     return ok

@@ -41,7 +41,7 @@ def end_to_end(log: Path, out: Path, *extra: str) -> tuple[float, float]:
     start = time.perf_counter()
     subprocess.run(
         [sys.executable, "-m", "recorder.render", str(log), "--out", str(out), "--fps", "20",
-         "--no-progress", "--force", *extra],
+         "--every-step", "--no-progress", "--force", *extra],
         check=True,
     )  # fmt: skip
     wall = time.perf_counter() - start
@@ -81,7 +81,7 @@ def main() -> int:
             f"1. 30 agents, {steps} steps, {steps + 1} frames at 20 fps, 800x640 MP4: "
             f"{mp4:.1f} s end to end ({(steps + 1) / mp4:.0f} frames/s; {mp4_cpu:.1f} s of CPU, "
             f"ffmpeg's included) "
-            f"[bar < {BAR_SECONDS * steps / 1000:.0f} s: {'ok' if ok else 'MISSED'}]"
+            f"[bar < {BAR_SECONDS * steps / 1000:.0f} s: {'ok' if ok else 'SLOW'}]"
         )
         gif, gif_cpu = end_to_end(log, Path(tmp) / "run.gif", "--width", "480")
         print(f"   the same as a 480x384 GIF: {gif:.1f} s ({gif_cpu:.1f} s of CPU) (no bar)")

@@ -222,14 +222,14 @@ def main() -> int:
             if n == 30:
                 if rate < BAR_STEPS_PER_SECOND:
                     print(
-                        f"     N = 30: {rate:.0f} steps/s is BELOW the bar of "
+                        f"     SLOW  N = 30: {rate:.0f} steps/s, under the bar of "
                         f"{BAR_STEPS_PER_SECOND}"
                     )
                     met = False
                 if result.ready_seconds > BAR_READY_SECONDS:
                     print(
-                        f"     N = 30: ready in {result.ready_seconds:.2f} s, over the bar "
-                        f"of {BAR_READY_SECONDS:g} s"
+                        f"     SLOW  N = 30: ready in {result.ready_seconds:.2f} s, beyond "
+                        f"the bar of {BAR_READY_SECONDS:g} s"
                     )
                     met = False
         if "realtime" in cases:

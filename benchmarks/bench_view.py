@@ -190,7 +190,7 @@ def main() -> int:
     record(f"swarm N = {n} with --view", viewed, "steps/s", baseline="without --view",
            baseline_value=plain, lower_is_better=False)  # fmt: skip
     if share < BAR_SHARE:
-        print("   BELOW the bar (a loaded machine misses it now and then: run again)")
+        print("   SLOW: under the bar (a loaded machine misses it now and then: run again)")
         return 1 if args.strict else 0
     return 0
 

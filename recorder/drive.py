@@ -140,6 +140,9 @@ def decode_commands(messages: Iterable[tuple[int, bytes]]) -> dict[tuple[int, in
 # --- the command line ---------------------------------------------------------------------------
 
 
+METHOD_2_FIELDS = ("beta", "beta_params", "estimator")  # what Method 1's agents never read
+
+
 @dataclass(frozen=True)
 class DriveConfig:
     path: str
@@ -188,6 +191,13 @@ def parse_drive(parser: argparse.ArgumentParser, args: argparse.Namespace) -> Dr
         new_config = changed_config(reader_config, changes)
     except (ValueError, BusError) as exc:  # RunConfigError is both
         parser.error(str(exc))
+    unused = [k for k in changes if k in METHOD_2_FIELDS] if new_config.method == 1 else []
+    if unused:
+        parser.error(
+            f"--set {unused[0]}=...: the new agents run Method 1, which has no {unused[0]} "
+            "(only Method 2 uses beta, beta_params and estimator; --set method=2 too "
+            "changes the method)"
+        )
     if not args.listen:
         args.listen = [f"tcp/127.0.0.1:{free_tcp_port()}"]  # a private bus: no live run hears it
     return DriveConfig(

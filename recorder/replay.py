@@ -72,9 +72,13 @@ class Selection:
     topics: tuple[str, ...] = ()
 
     def wants_topic(self, topic: str) -> bool:
+        """A record channel matching a glob; ``world/run`` (the configuration, which a
+        node that joins needs) whatever the globs."""
         if not is_record(topic):
             return False
-        return not self.topics or any(fnmatch.fnmatchcase(topic, g) for g in self.topics)
+        if not self.topics or keys.parse(topic).kind == "run":
+            return True
+        return any(fnmatch.fnmatchcase(topic, g) for g in self.topics)
 
     def wants_step(self, step: int | None) -> bool:
         """A message without a step (``world/run``, the configuration) is always wanted."""
@@ -244,6 +248,8 @@ def run(cfg: ReplayConfig, stop: StopFlag) -> int:
     ranged = cfg.selection.start is not None or cfg.selection.stop is not None
     if ranged and not any(message_step(m.data) is not None for m in messages):
         messages = []  # world/run alone: the range holds no step of the run
+    if all(keys.parse(m.topic).kind == "run" for m in messages):
+        messages = []  # world/run alone (it goes whatever --topics): the globs match nothing
     if not messages:
         raise ReplayError(
             f"{cfg.path}: no message of run {run_id!r} is selected (see --from, --to, --topics)"

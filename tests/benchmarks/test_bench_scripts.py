@@ -73,3 +73,17 @@ def test_a_missed_speed_bar_is_a_figure_a_wrong_value_a_failure(capsys):
     assert b.report([good, slow], strict=True) == 1
     assert b.report([good, wrong], strict=False) == 1
     assert "FAIL  identical values" in capsys.readouterr().out
+
+
+def test_every_missed_speed_bar_says_slow_as_the_readme_does():
+    """The README: "A missed speed bar prints `SLOW`". Each script with --strict (its bars)
+    prints SLOW for a missed one, and no other word for it (BELOW, MISSED, over the bar)."""
+    readme = (BENCH.parent / "README.md").read_text()
+    assert "A missed speed bar prints `SLOW`" in readme
+    with_bars = [p for p in sorted(BENCH.glob("*.py")) if '"--strict"' in p.read_text()]
+    assert len(with_bars) >= 5, with_bars
+    for path in with_bars:
+        text = path.read_text()
+        assert "SLOW" in text, path.name
+        for other in ("BELOW", "MISSED", "over the bar", "OVER the bar"):
+            assert other not in text, (path.name, other)

@@ -132,10 +132,11 @@ def test_from_to_and_topics_select_what_they_say(log3):
     expected = [
         (t, d)
         for t, d in recorded(log3)
-        if t.startswith(f"swarm/{RUN}/agent/1/") and 30 <= message_step(d) <= 60
+        if t == f"swarm/{RUN}/world/run"  # always sent (docs/replay.md), whatever --topics
+        or t.startswith(f"swarm/{RUN}/agent/1/") and 30 <= message_step(d) <= 60
     ]
-    assert {t.rsplit("/", 1)[1] for t, _ in expected} == {"sensor", "cmd", "telemetry"}
-    assert sorted({message_step(d) for _, d in expected}) == list(range(30, 61))
+    assert {t.rsplit("/", 1)[1] for t, _ in expected} == {"run", "sensor", "cmd", "telemetry"}
+    assert sorted({message_step(d) for _, d in expected} - {None}) == list(range(30, 61))
     replayed(log3, expected, "--speed", "0", "--from", "30", "--to", "60",
              "--topics", f"swarm/{RUN}/agent/1/*")  # fmt: skip
 
@@ -230,6 +231,14 @@ def test_a_file_that_is_no_log_exits_2(tmp_path):
         )  # fmt: skip
         assert proc.returncode == 2, proc.stderr
         assert len(proc.stderr.strip().splitlines()) == 1, proc.stderr
+
+
+def test_topics_never_leave_out_world_run():
+    selection = Selection(topics=(f"swarm/{RUN}/agent/1/*",))
+    assert selection.wants_topic(keys.world_run(RUN))
+    assert selection.wants_topic(keys.cmd(RUN, 1))
+    assert not selection.wants_topic(keys.cmd(RUN, 2))
+    assert not selection.wants_topic(keys.world_state(RUN))
 
 
 def test_select_keeps_the_record_only(log3):
