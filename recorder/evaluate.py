@@ -4,8 +4,8 @@
                                 [--trajectories F.png] [--resample M] [--per-agent]
 
 prints per log a table (period, d, e, theta, x_t, y_t), reading nothing but the log.
-Several logs are scored one after the other and plotted as one comparison, each labelled
-by its run configuration.
+Several logs are scored one after the other and plotted as one comparison, each curve
+labelled by what differs between the runs' configurations.
 
 Exit status 0; 2 with a one-line message for bad options, an output path that cannot be
 written (checked before any scoring), a file that is not an MCAP run log, is truncated
@@ -98,8 +98,9 @@ def build_parser() -> argparse.ArgumentParser:
         "--plot",
         type=Path,
         metavar="FILE.png",
-        help=f"figure of d(s) against the period s, one line per log ({figure_kinds}) "
-        "(default: none)",
+        help=f"figure of d(s) against the period s, one line per log ({figure_kinds}), "
+        "labelled by what differs between the runs (e.g. dropout=0.2), the legend's title "
+        "saying what they share (default: none)",
     )
     parser.add_argument(
         "--trajectories",

@@ -6,7 +6,9 @@ here touches pyplot's global backend or state.
 
 from __future__ import annotations
 
+import json
 import math
+import textwrap
 from collections.abc import Sequence
 from pathlib import Path
 
@@ -20,6 +22,8 @@ from matplotlib.figure import Figure
 from matplotlib.ticker import MaxNLocator
 
 from agents.shapes import shape_from_spec
+from bus.links import DIRECTIONS, PARAM_FIELDS, LinkTable
+from bus.runconfig import RunConfig
 from recorder.metric import Evaluation, PeriodScore
 
 SNAPSHOT_STEPS = (0, 100, 250, 500, 750)  # and the last step (the paper's figures)
@@ -43,19 +47,86 @@ def _label(evaluation: Evaluation) -> str:
     return text if evaluation.resample == 1 else f"{text}, resample {evaluation.resample}"
 
 
+# the fields a legend names first, in this order (then the others, sorted)
+LEGEND_ORDER = ("method", "n_agents", "shape", "beta", "alpha", "eta", "dropout", "latency",
+                "jitter", "estimator", "seed", "resample")  # fmt: skip
+LEGEND_TITLE = ("method", "n_agents", "shape", "beta", "alpha", "seed")  # shared: the title
+LEGEND_FIELDS = 4  # a label names at most this many of the fields that differ
+
+
+def _value(value: object) -> str:
+    if isinstance(value, float):
+        return f"{value:g}"
+    if isinstance(value, dict):
+        return json.dumps(value, sort_keys=True, separators=(",", ":"))
+    return str(value)
+
+
+def config_fields(config: RunConfig, resample: int = 1) -> dict[str, str]:
+    """A run's configuration as flat ``{field: text}``: the shape by its name, the link
+    table as ``dropout``, ``latency``, ``jitter`` (one value when every link has it, else
+    per direction, else "per agent"); the run id left out."""
+    wire = config.to_wire()
+    out = {k: _value(v) for k, v in wire.items() if k not in ("run_id", "links", "shape")}
+    shape = config.shape
+    out["shape"] = str(shape.get("name", shape.get("path", _value(shape))))
+    table = (
+        LinkTable.uniform(config.n_agents)
+        if config.links is None
+        else LinkTable.from_wire(config.links)
+    )
+    for param in PARAM_FIELDS:
+        values = {d: {getattr(p, param) for p in getattr(table, d)} for d in DIRECTIONS}
+        if len(values["down"] | values["up"]) == 1:
+            out[param] = _value(next(iter(values["down"] | values["up"])))
+        else:
+            for d in DIRECTIONS:
+                out[f"{param} {d}"] = (
+                    _value(next(iter(values[d]))) if len(values[d]) == 1 else "per agent"
+                )
+    out["resample"] = str(resample)
+    return out
+
+
+def legend_labels(evaluations: Sequence[Evaluation]) -> tuple[list[str], str]:
+    """(a label per log naming what differs between the logs' runs, the legend's title
+    naming what they share). One log: its whole label. Runs that differ in nothing: the
+    log files' names."""
+    if len(evaluations) == 1:
+        return [_label(evaluations[0])], ""
+    fields = [config_fields(e.run.config, e.resample) for e in evaluations]
+    keys = [k for k in fields[0] if all(k in f for f in fields)]
+    rank = {k: j for j, k in enumerate(LEGEND_ORDER)}
+    keys.sort(key=lambda k: (rank.get(k.split()[0], len(rank)), k))
+    differ = [k for k in keys if len({f.get(k) for f in fields}) > 1]
+    differ += [k for f in fields for k in f if k not in keys and k not in differ]
+    same = [k for k in keys if k not in differ and k in LEGEND_TITLE]
+    title = ", ".join(f"{k}={fields[0][k]}" for k in same)
+    if not differ:
+        return [Path(e.run.path).name for e in evaluations], title
+    shown = differ[:LEGEND_FIELDS]
+    more = ", ..." if len(differ) > LEGEND_FIELDS else ""
+    labels = [", ".join(f"{k}={f.get(k, '-')}" for k in shown) + more for f in fields]
+    if len(set(labels)) < len(labels):  # what is shown does not tell them apart
+        labels = [f"{label} ({Path(e.run.path).name})" for label, e in zip(labels, evaluations)]
+    return labels, title
+
+
 def plot_metric(evaluations: Sequence[Evaluation], path: str | Path) -> Path:
-    """d(s) against the period s, one line per log, labelled by its run configuration."""
+    """d(s) against the period s, one line per log, labelled by what differs between the
+    logs' runs (``legend_labels``; the legend's title says what they share)."""
     figure = Figure(figsize=(7.5, 4.5), layout="constrained")
     ax = figure.add_subplot()
     many = len(evaluations) > 10  # beyond the 10 colours of the default cycle: a colour map
     colours = colormaps[AGENT_CMAP](np.linspace(0.05, 0.95, len(evaluations)))
-    for evaluation, colour in zip(evaluations, colours):
+    labels, common = legend_labels(evaluations)
+    for evaluation, colour, label in zip(evaluations, colours, labels):
         scored = [s for s in evaluation.scores if s.d is not None]
         ax.plot(
             [s.period for s in scored],
             [s.d for s in scored],
             marker="o",
-            label=_label(evaluation),
+            label=label,
             **({"color": colour} if many else {}),
         )
     ax.set_xlabel("period s (1/eta steps each)")
@@ -64,7 +135,8 @@ def plot_metric(evaluations: Sequence[Evaluation], path: str | Path) -> Path:
     ax.set_title("formation error d(s): mean Fréchet distance after the best similarity")
     ax.grid(True, alpha=0.3)
     ax.set_ylim(bottom=0)
-    ax.legend(fontsize="small")
+    title = textwrap.fill(common, 60) if common else None
+    ax.legend(fontsize="small", title=title, title_fontsize="x-small")
     return _save(figure, path)
 
 
