@@ -17,10 +17,14 @@ from deploy.inproc import run_inproc
 from recorder.log import LogReader, LogWriter
 from recorder.metric import PeriodScore
 from recorder.render import (
+    DEFAULT_SECONDS,
     HEIGHT_RATIO,
     LOST_COLOUR,
+    MAX_FRAMES,
     Frames,
+    default_speed,
     fit_for_step,
+    frame_count,
     frame_steps,
     main,
     read_scene,
@@ -54,6 +58,29 @@ def test_frame_steps_one_step_a_frame_skips_and_repeats():
     assert list(frame_steps(10, 250, 10, 50)) == list(range(10, 251, 5))
     assert list(frame_steps(0, 2, 20, 10)) == [0, 0, 1, 1, 2]  # slow motion repeats
     assert len(frame_steps(0, 1000, 20, 20)) == 1001
+
+
+def test_a_video_shows_the_whole_run_in_about_20_s_by_default():
+    for steps in (2000, 20_000, 10**9):
+        speed = default_speed(0, steps, 20)
+        seconds = frame_count(0, steps, 20, speed) / 20
+        assert DEFAULT_SECONDS <= seconds <= DEFAULT_SECONDS + 0.1, (steps, seconds)
+    assert default_speed(0, 200, 20) == 20  # a short run: one step a frame (10 s), no repeats
+    assert default_speed(100, 2100, 10) == 100  # the steps shown, --from to --to
+
+
+def test_the_default_every_step_and_the_frame_bound(log, tmp_path, capsys):
+    """250 steps at 5 fps: 20 s of video (101 frames) by default; --every-step is 251."""
+    out = tmp_path / "run.gif"
+    args = [str(log), "--out", str(out), "--fps", "5", "--width", "240", "--no-progress"]
+    assert main([*args, "--effort", "0.3"]) == 0
+    assert f"wrote {out} (101 frames, steps 0 to 250, 20.2 s)" in capsys.readouterr().out
+    assert main([*args, "--effort", "0.3", "--every-step", "--force"]) == 0
+    assert "(251 frames, steps 0 to 250, 50.2 s)" in capsys.readouterr().out
+    assert main([*args, "--every-step", "--speed", "5", "--force"]) == 2
+    assert "give one of them" in capsys.readouterr().err
+    assert main([*args, "--speed", "0.001", "--fps", "50", "--force"]) == 2
+    assert f"more than {MAX_FRAMES}" in capsys.readouterr().err
 
 
 def _score(period, k0, e):
