@@ -4,11 +4,20 @@ a parser whose errors are one line."""
 from __future__ import annotations
 
 import argparse
+import re
 from typing import NoReturn
 
 from bus.errors import BusError
 from bus.runconfig import RunConfig
 from bus.session import BusConfig
+
+
+def plain_doc(doc: str) -> str:
+    """A module docstring as ``--help`` text: its reStructuredText markup taken out
+    (````code```` as code, ``::`` before an example as ``:``); for a parser built with
+    ``formatter_class=argparse.RawDescriptionHelpFormatter``, which keeps its lines."""
+    text = re.sub(r"``([^`]+)``", r"\1", doc.strip())
+    return re.sub(r"::$", ":", text, flags=re.M)
 
 
 class OneLineErrors(argparse.ArgumentParser):

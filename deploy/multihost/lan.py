@@ -9,6 +9,7 @@ The kernel has no netem: delay and loss come from the project's own link emulati
 
 from __future__ import annotations
 
+import argparse
 import atexit
 import ipaddress
 import json
@@ -26,6 +27,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import IO
 
+from bus.cli import plain_doc
 from bus.runconfig import RunConfig
 from bus.session import HUB_RUNTIME, SPOKE_RUNTIME
 from bus.signing import SECRET_ENV, new_secret
@@ -271,3 +273,31 @@ def run_across(lan: Lan, config: RunConfig, out: Path, placement: Placement,
         lan.stop_processes()
         for f in files.values():
             f.close()
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """The command line: help, or with --check whether namespaces can be made here."""
+    parser = argparse.ArgumentParser(
+        prog="python deploy/multihost/lan.py",
+        description=plain_doc(__doc__)
+        + "\n\nA library: tests/deploy/test_multihost.py and benchmarks/bench_scale.py run\n"
+        "swarms across such hosts with it. On its own it checks this machine.",
+        epilog="Exit status: 0; with --check, 1 if namespaces cannot be made here.",
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    parser.add_argument(
+        "--check",
+        action="store_true",
+        help="say whether network namespaces can be made on this machine, and if not why",
+    )
+    args = parser.parse_args(argv)
+    if not args.check:
+        parser.print_help()
+        return 0
+    why = unavailable()
+    print(why or "network namespaces can be made here")
+    return 0 if why is None else 1
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -42,7 +42,7 @@ from rosbags.typesys import Stores, get_typestore
 
 from bus import keys
 from bus.callbacks import direct
-from bus.cli import add_bus_options, bus_config
+from bus.cli import add_bus_options, bus_config, plain_doc
 from bus.errors import BusError, MessageError
 from bus.messages import CmdVel, Pose
 from bus.shell import log, open_when_ready, reliable_publisher
@@ -364,12 +364,27 @@ class Bridge:
             self.put(robot.cmd_key, twist_cdr(0.0, 0.0))
 
 
+def build_parser() -> argparse.ArgumentParser:
+    """The bridge's options, each with its help."""
+    parser = argparse.ArgumentParser(
+        prog="python -m deploy.robot.ros2_bridge",
+        description=plain_doc(__doc__),
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    parser.add_argument(
+        "--config", required=True, metavar="FILE",
+        help="the JSON file of the run, the watchdog and the robots (keys, frames)",
+    )  # fmt: skip
+    parser.add_argument(
+        "--wait", type=float, default=30.0, help="seconds to wait for the bus (default 30)"
+    )
+    add_bus_options(parser, mode="client")
+    return parser
+
+
 def main(argv: list[str] | None = None) -> int:
     stop = StopFlag.install()
-    parser = argparse.ArgumentParser(prog="python -m deploy.robot.ros2_bridge", description=__doc__)
-    parser.add_argument("--config", required=True, metavar="FILE", help="robots, keys, frames")
-    parser.add_argument("--wait", type=float, default=30.0, help="seconds to wait for the bus")
-    add_bus_options(parser, mode="client")
+    parser = build_parser()
     args = parser.parse_args(argv)
     try:
         config = load_config(args.config)

@@ -16,7 +16,7 @@ Two ways to talk, as the two kinds of robot do:
 - ``--speak swarm``: the run's own ``pose`` (world frame) and ``cmd_vel`` keys of
   ``--run`` and ``--agent``, msgpack, as a driver written for this project would.
 
-    python -m deploy.robot.standin --speak cdr --odom-key tb3_0/odom \
+    python -m deploy.robot.standin --speak cdr --odom-key tb3_0/odom \\
         --cmd-key tb3_0/cmd_vel --connect tcp/127.0.0.1:7447
 """
 
@@ -32,7 +32,7 @@ from dataclasses import dataclass
 
 from bus import keys
 from bus.callbacks import direct
-from bus.cli import add_bus_options, bus_config
+from bus.cli import add_bus_options, bus_config, plain_doc
 from bus.messages import CmdVel, Pose
 from bus.session import BusConfig
 from bus.shell import log, open_when_ready, reliable_publisher
@@ -118,28 +118,46 @@ class Rover:
         return x, y, phi
 
 
+def build_parser() -> argparse.ArgumentParser:
+    """The stand-in's options, each with its help."""
+    parser = argparse.ArgumentParser(
+        prog="python -m deploy.robot.standin",
+        description=plain_doc(__doc__),
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    add = parser.add_argument
+    add("--speak", choices=("cdr", "swarm"), required=True,
+        help="cdr: a ROS 2 robot's Odometry and Twist (CDR); swarm: the run's pose and cmd_vel")
+    add("--odom-key", help="cdr: the key of its nav_msgs/Odometry")
+    add("--cmd-key", help="cdr: the key of its geometry_msgs/Twist")
+    add("--run", help="swarm: the run id")
+    add("--agent", type=int, help="swarm: the agent index")
+    add("--x", type=float, default=0.0, help="start, m (default 0)")
+    add("--y", type=float, default=0.0, help="start, m (default 0)")
+    add("--phi", type=float, default=0.0, help="start heading, rad (default 0)")
+    add("--rate", type=float, default=30.0, help="poses a second, 0.1 to 1000 (default 30)")
+    add("--watchdog", type=float, default=0.5,
+        help="seconds without a command before it stops, 0.01 to 60 (default 0.5)")
+    add("--slip", type=float, default=Noise.slip,
+        help="odometry drift: the standard deviation of each wheel-distance and turn "
+        "increment, a fraction of it (default %(default)g)")
+    add("--position-noise", type=float, default=Noise.position,
+        help="measurement noise of a reported position, m (default %(default)g)")
+    add("--heading-noise", type=float, default=Noise.heading,
+        help="measurement noise of a reported heading, rad (default %(default)g)")
+    add("--max-accel", type=float, default=MAX_ACCEL,
+        help="m/s^2 (default %(default)g, a TurtleBot3's)")
+    add("--max-turn-accel", type=float, default=MAX_TURN_ACCEL,
+        help="rad/s^2 (default %(default)g, a TurtleBot3's)")
+    add("--seed", type=int, default=0, help="seed of the slip and the noise (default 0)")
+    add("--wait", type=float, default=30.0, help="seconds to wait for the bus (default 30)")
+    add_bus_options(parser, mode="client")
+    return parser  # fmt: skip
+
+
 def parse(argv: list[str] | None) -> tuple[argparse.Namespace, BusConfig]:
     """The options, and the bus configuration, or exit 2 naming the problem."""
-
-    parser = argparse.ArgumentParser(prog="python -m deploy.robot.standin", description=__doc__)
-    parser.add_argument("--speak", choices=("cdr", "swarm"), required=True)
-    parser.add_argument("--odom-key", help="cdr: the key of its nav_msgs/Odometry")
-    parser.add_argument("--cmd-key", help="cdr: the key of its geometry_msgs/Twist")
-    parser.add_argument("--run", help="swarm: the run id")
-    parser.add_argument("--agent", type=int, help="swarm: the agent index")
-    parser.add_argument("--x", type=float, default=0.0, help="start, m (default 0)")
-    parser.add_argument("--y", type=float, default=0.0, help="start, m (default 0)")
-    parser.add_argument("--phi", type=float, default=0.0, help="start heading, rad (default 0)")
-    parser.add_argument("--rate", type=float, default=30.0, help="poses a second (default 30)")
-    parser.add_argument("--watchdog", type=float, default=0.5, help="seconds (default 0.5)")
-    parser.add_argument("--slip", type=float, default=Noise.slip)
-    parser.add_argument("--position-noise", type=float, default=Noise.position, help="m")
-    parser.add_argument("--heading-noise", type=float, default=Noise.heading, help="rad")
-    parser.add_argument("--max-accel", type=float, default=MAX_ACCEL, help="m/s^2")
-    parser.add_argument("--max-turn-accel", type=float, default=MAX_TURN_ACCEL, help="rad/s^2")
-    parser.add_argument("--seed", type=int, default=0)
-    parser.add_argument("--wait", type=float, default=30.0, help="seconds to wait for the bus")
-    add_bus_options(parser, mode="client")
+    parser = build_parser()
     args = parser.parse_args(argv)
     if args.speak == "cdr" and not (args.odom_key and args.cmd_key):
         parser.error("--speak cdr needs --odom-key and --cmd-key")
