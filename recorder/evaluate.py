@@ -34,7 +34,7 @@ from pathlib import Path
 from tqdm import tqdm
 
 from recorder.errors import LogError, RecorderError
-from recorder.log import read_log
+from recorder.log import read_log, real_path
 from recorder.metric import (
     DEFAULT_EFFORT,
     DEFAULT_SEED,
@@ -265,12 +265,6 @@ def write_csv(evaluations: Sequence[Evaluation], path: Path, per_agent: bool = F
             writer.writerow(row)
 
 
-def _real(path: Path) -> Path:
-    """The path with its links resolved, as far as they go (a loop of links is left as it
-    is, where ``Path.resolve`` raises RuntimeError): the reading then names the loop."""
-    return Path(os.path.realpath(path))
-
-
 @dataclass(frozen=True)
 class Output:
     """One file to write: the option that asked for it and where it goes."""
@@ -288,7 +282,7 @@ def outputs(args: argparse.Namespace) -> list[Output]:
         for name in ("json", "csv", "plot", "trajectories")
         if getattr(args, name) is not None
     ]
-    inputs = [_real(p) for p in args.logs]
+    inputs = [real_path(p) for p in args.logs]
     seen: dict[Path, str] = {}
     for out in asked:
         where = f"{out.option} {out.path}"
@@ -299,7 +293,7 @@ def outputs(args: argparse.Namespace) -> list[Output]:
                 raise OutputError(f"{where}: a figure file must end in {kinds}")
         if out.path.is_dir():
             raise OutputError(f"{where}: is a directory, not a file")
-        resolved = _real(out.path)
+        resolved = real_path(out.path)
         if resolved in inputs or any(
             out.path.exists() and log.exists() and os.path.samefile(out.path, log)
             for log in args.logs
@@ -327,7 +321,7 @@ def write_outputs(
     try:
         for out in asked:
             fd, name = tempfile.mkstemp(
-                prefix=f".{out.path.name}.", suffix=out.path.suffix, dir=_real(out.path).parent
+                prefix=f".{out.path.name}.", suffix=out.path.suffix, dir=real_path(out.path).parent
             )
             os.close(fd)
             temp = Path(name)

@@ -140,8 +140,8 @@ def _from_summary(path: Path, reading: _Reading, summary: Summary) -> list[Chann
     """Channels and counts from the statistics; the events and the first and last state
     from the chunks that hold them. None if the summary lacks what this needs."""
     stats = summary.statistics
-    if stats is None or not summary.chunk_indexes:
-        return None
+    if stats is None or not any(c.message_index_offsets for c in summary.chunk_indexes):
+        return None  # no statistics, or no message indexes to find the chunks by
     if any(c.uncompressed_size > RECORD_LIMIT for c in summary.chunk_indexes):
         return None  # not a log of this project: stream it, within the bounds
     by_topic = {c.topic: c.id for c in summary.channels.values()}

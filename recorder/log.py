@@ -408,6 +408,12 @@ def check_input(path: Path) -> None:
         raise LogError(f"{path}: not a regular file (a log is an MCAP file)")
 
 
+def real_path(path: str | Path) -> Path:
+    """``path`` with its links resolved as far as they go: a loop of links is left as it
+    is (``Path.resolve`` raises RuntimeError there), for ``check_input`` to name."""
+    return Path(os.path.realpath(path))
+
+
 def read_log(
     path: str | Path, topics: Callable[[RunConfig], Container[str]] | None = None
 ) -> RunLog:

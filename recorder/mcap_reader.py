@@ -14,7 +14,7 @@ and gives only what ``recorder.log.LogReader`` uses, as tuples:
 It gives them in the reference's order and at the same moments (a chunk's records
 once the whole chunk is read and parsed), the other records (header, schemas,
 indexes, summary, statistics, attachments) passed over. The reference's defaults are
-kept: no CRC is checked (``validate_crcs=False``), records over 4 GiB are refused.
+kept: no CRC is checked (``validate_crcs=False``); records beyond a bound are refused (below).
 
 On a bad or cut file it behaves as the reference, to the exception: the magic is
 checked by the reference's ``read_magic``, chunks are decompressed by the same calls

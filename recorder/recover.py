@@ -27,7 +27,7 @@ from typing import IO
 from mcap.records import Channel, DataEnd, Header, Message, Metadata, Schema
 
 from recorder.errors import LogError, RecorderError
-from recorder.log import check_input
+from recorder.log import check_input, real_path
 from recorder.mcap_reader import DAMAGED, reference_stream
 from recorder.mcap_writer import FastWriter
 
@@ -92,7 +92,7 @@ def recover(path: str | Path, out: str | Path, *, force: bool = False) -> Scan:
     if out.is_dir():
         raise RecoverError(f"--out {out} is a directory")
     if out.exists() and not force:
-        same = os.path.realpath(out) == os.path.realpath(path)
+        same = real_path(out) == real_path(path)
         what = "the input" if same else "a file that exists"
         raise RecoverError(f"--out {out} is {what}: give --force to write over it")
     scan = Scan()

@@ -58,7 +58,7 @@ from agents.errors import ShapeError
 from agents.shapes import shape_from_spec
 from bus.runconfig import RunConfig
 from recorder.errors import EvaluationError, RecorderError
-from recorder.log import LogReader, check_input, read_log
+from recorder.log import LogReader, check_input, read_log, real_path
 from recorder.metric import PeriodScore, evaluate_log, metric_topics, run_data, run_label
 from recorder.plots import SHAPE_SAMPLES, _agent_ticks, agent_colours
 
@@ -588,11 +588,6 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
-def _real(path: Path) -> Path:
-    """The path with its links resolved as far as they go (a loop is left as it is)."""
-    return Path(os.path.realpath(path))
-
-
 def check_output(args: argparse.Namespace) -> None:
     """RenderError if --out cannot or must not be written, or the options do not fit it."""
     out, log = args.out, args.log
@@ -613,13 +608,13 @@ def check_output(args: argparse.Namespace) -> None:
     if suffix == "gif" and args.fps > MAX_GIF_FPS:
         raise RenderError(f"--fps {args.fps}: a GIF plays at most {MAX_GIF_FPS} frames a second")
     check_input(log)
-    if out.exists() and os.path.samefile(out, log) or _real(out) == _real(log):
+    if out.exists() and os.path.samefile(out, log) or real_path(out) == real_path(log):
         raise RenderError(f"--out {out}: is the input log; render never writes over it")
     if out.is_dir():
         raise RenderError(f"--out {out}: is a directory, not a file")
     if out.exists() and not args.force:
         raise RenderError(f"--out {out}: exists; --force writes over it")
-    parent = _real(out).parent
+    parent = real_path(out).parent
     if not parent.is_dir():
         raise RenderError(f"--out {out}: no such directory {parent}")
     if not os.access(parent, os.W_OK | os.X_OK):
@@ -665,7 +660,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         check_steps(args, LogReader(args.log).config)
         scene = read_scene(args.log, effort=args.effort)
         fd, name = tempfile.mkstemp(
-            prefix=f".{args.out.name}.", suffix=args.out.suffix, dir=_real(args.out).parent
+            prefix=f".{args.out.name}.", suffix=args.out.suffix, dir=real_path(args.out).parent
         )
         os.close(fd)
         temp = Path(name)
