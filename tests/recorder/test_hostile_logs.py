@@ -4,15 +4,15 @@ files, as processes, are in test_hostile_logs_cli.py."""
 
 import time
 
+import hostile_logs
 import pytest
+from hostile_logs import all_hostile
 
 from recorder.errors import LogError
 from recorder.log import CONFLICTING, read_log
 from recorder.mcap_reader import RECORD_LIMIT, read_records, reference_records
 from recorder.metric import ONE_POINT, evaluate_log
 from recorder.recover import recover
-from tests.recorder import hostile_logs
-from tests.recorder.hostile_logs import all_hostile
 
 EFFORT = 0.2
 

@@ -10,8 +10,7 @@ import threading
 import time
 
 import pytest
-
-from tests.recorder.hostile_logs import all_hostile
+from hostile_logs import all_hostile
 
 pytestmark = pytest.mark.processes
 
