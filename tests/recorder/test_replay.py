@@ -176,7 +176,8 @@ def test_no_wait_starts_without_a_subscriber(log3):
 
 
 def test_loop_repeats_until_ctrl_c(log3):
-    one_pass = [(t, d) for t, d in recorded(log3) if t == f"swarm/{RUN}/world/state"]
+    wanted = (f"swarm/{RUN}/world/state", f"swarm/{RUN}/world/run")  # world/run: always sent
+    one_pass = [(t, d) for t, d in recorded(log3) if t in wanted]
     port = free_tcp_port()
     proc = replay(log3, port, "--speed", "0", "--loop", "--topics", f"swarm/{RUN}/world/state")
     with Subscriber(port) as sub:
