@@ -65,9 +65,12 @@ def _value(value: object) -> str:
 def config_fields(config: RunConfig, resample: int = 1) -> dict[str, str]:
     """A run's configuration as flat ``{field: text}``: the shape by its name, the link
     table as ``dropout``, ``latency``, ``jitter`` (one value when every link has it, else
-    per direction, else "per agent"); the run id left out."""
+    per direction, else "per agent"); the run id, and under Method 1 the fields only
+    Method 2 reads, left out."""
     wire = config.to_wire()
-    out = {k: _value(v) for k, v in wire.items() if k not in ("run_id", "links", "shape")}
+    unused = ("beta", "beta_params", "estimator") if config.method == 1 else ()  # Method 2's
+    skip = ("run_id", "links", "shape", *unused)
+    out = {k: _value(v) for k, v in wire.items() if k not in skip}
     shape = config.shape
     out["shape"] = str(shape.get("name", shape.get("path", _value(shape))))
     table = (

@@ -41,6 +41,13 @@ def test_runs_that_differ_in_dropout_only_are_labelled_by_it(runs):
     labels, title = legend_labels(evaluations(runs["plain"], runs["dropout"]))
     assert labels == ["dropout=0", "dropout=0.2"]  # both were "method 1, N=3, ..." before
     assert "method=1" in title and "n_agents=3" in title and "dropout" not in title
+    assert "beta" not in title  # Method 1 has none
+
+
+def test_method_2_fields_are_named_only_where_the_method_has_them():
+    two = dataclasses.replace(BASE, method=2, beta="achievement-decrease")
+    assert "beta" not in config_fields(BASE)
+    assert config_fields(two)["beta"] == "achievement-decrease"
 
 
 def test_two_fields_that_differ_are_both_named(runs):
