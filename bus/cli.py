@@ -4,10 +4,19 @@ one line (agents.cli has the --config FILE option)."""
 from __future__ import annotations
 
 import argparse
+import re
 from typing import NoReturn
 
 from bus.errors import BusError
 from bus.session import BusConfig
+
+
+def plain_doc(doc: str) -> str:
+    """A module docstring as ``--help`` text: its reStructuredText markup taken out
+    (````code```` as code, ``::`` before an example as ``:``); for a parser built with
+    ``formatter_class=argparse.RawDescriptionHelpFormatter``, which keeps its lines."""
+    text = re.sub(r"``([^`]+)``", r"\1", doc.strip())
+    return re.sub(r"::$", ":", text, flags=re.M)
 
 
 class OneLineErrors(argparse.ArgumentParser):

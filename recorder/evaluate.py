@@ -4,8 +4,8 @@
                                 [--trajectories F.png] [--resample M] [--per-agent]
 
 prints per log a table (period, d, e, theta, x_t, y_t), reading nothing but the log.
-Several logs are scored one after the other and plotted as one comparison, each labelled
-by its run configuration.
+Several logs are scored one after the other and plotted as one comparison, each curve
+labelled by what differs between the runs' configurations.
 
 Exit status 0; 2 with a one-line message for bad options, an output path that cannot be
 written (checked before any scoring), a file that is not an MCAP run log, is truncated
@@ -34,7 +34,7 @@ from pathlib import Path
 from tqdm import tqdm
 
 from recorder.errors import LogError, RecorderError
-from recorder.log import read_log
+from recorder.log import read_log, real_path
 from recorder.metric import (
     DEFAULT_EFFORT,
     DEFAULT_SEED,
@@ -98,8 +98,9 @@ def build_parser() -> argparse.ArgumentParser:
         "--plot",
         type=Path,
         metavar="FILE.png",
-        help=f"figure of d(s) against the period s, one line per log ({figure_kinds}) "
-        "(default: none)",
+        help=f"figure of d(s) against the period s, one line per log ({figure_kinds}), "
+        "labelled by what differs between the runs (e.g. dropout=0.2), the legend's title "
+        "saying what they share (default: none)",
     )
     parser.add_argument(
         "--trajectories",
@@ -281,7 +282,7 @@ def outputs(args: argparse.Namespace) -> list[Output]:
         for name in ("json", "csv", "plot", "trajectories")
         if getattr(args, name) is not None
     ]
-    inputs = [p.resolve() for p in args.logs]
+    inputs = [real_path(p) for p in args.logs]
     seen: dict[Path, str] = {}
     for out in asked:
         where = f"{out.option} {out.path}"
@@ -292,7 +293,7 @@ def outputs(args: argparse.Namespace) -> list[Output]:
                 raise OutputError(f"{where}: a figure file must end in {kinds}")
         if out.path.is_dir():
             raise OutputError(f"{where}: is a directory, not a file")
-        resolved = out.path.resolve()
+        resolved = real_path(out.path)
         if resolved in inputs or any(
             out.path.exists() and log.exists() and os.path.samefile(out.path, log)
             for log in args.logs
@@ -320,7 +321,7 @@ def write_outputs(
     try:
         for out in asked:
             fd, name = tempfile.mkstemp(
-                prefix=f".{out.path.name}.", suffix=out.path.suffix, dir=out.path.resolve().parent
+                prefix=f".{out.path.name}.", suffix=out.path.suffix, dir=real_path(out.path).parent
             )
             os.close(fd)
             temp = Path(name)
@@ -354,7 +355,8 @@ def evaluate_path(path: Path, args: argparse.Namespace) -> Evaluation:
     log = read_log(path, topics=metric_topics)
     if log.truncated and not args.partial:
         raise LogError(
-            f"{path}: truncated log (its writer stopped before finishing); "
+            f"{path}: truncated log (its writer stopped before finishing, or the file is "
+            f"damaged there: {log.cut}); "
             "--partial scores the complete periods it holds, "
             f"python -m recorder.recover {path} rewrites it as a complete log"
         )
