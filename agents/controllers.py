@@ -1,8 +1,9 @@
 """Method 1 and Method 2 (SPEC sections 4 and 5) as pure controllers.
 
-A controller is built once from a validated ``ControllerConfig`` and a shape,
-then called once a step: a ``Sensor`` reading in, a body-frame ``Command`` and
-its ``Telemetry`` out. Method 2 keeps its frame correction c_i between calls
+They are the first two plug-ins (agents/plugin.py; ``method1`` and ``method2`` are their
+factories). A controller is built once from a validated ``ControllerConfig`` and a
+shape, then called once a step: a ``Sensor`` reading in, the body-frame displacement
+and the telemetry map out. Method 2 keeps its frame correction c_i between calls
 and draws its rotations from the ``random.Random`` it is given; nothing else is
 hidden. All arithmetic is plain Python floats, so one agent's step costs a few
 microseconds and gives the same bits in every process.
@@ -14,6 +15,7 @@ import hashlib
 import math
 import random
 from dataclasses import dataclass, field
+from typing import TYPE_CHECKING
 
 from agents.beta import BetaStrategy, create_beta
 from agents.errors import ConfigError, ObservationError
@@ -26,11 +28,19 @@ from agents.runconfig import (
     pursuit_terms,
 )
 from agents.shapes import Shape
-from bus.messages import Command, Sensor, Telemetry
+from bus.messages import Sensor, TelemetryValue
+
+if TYPE_CHECKING:  # agents.plugin builds controllers: it imports this module
+    from agents.plugin import Context
 
 # Below this length (in the units of the shape's derivative) a displacement or a
 # tangent has no usable direction, and Method 2 makes no estimate that step.
 MIN_DIRECTION_LENGTH = 1e-9
+
+# Method 1's telemetry map: Method 2's fields, not applicable (as the paper's logs have
+# always carried them, so that both methods' telemetry has one layout).
+METHOD1_TELEMETRY = {"c": None, "c_est": None, "achievement": None, "beta": None, "rotated": False}
+Vec = tuple[float, float]
 
 
 def wrap(angle: float) -> float:
@@ -58,8 +68,11 @@ class ControllerConfig:
             raise ConfigError(str(exc)) from None
 
     @classmethod
-    def from_run(cls, run: RunConfig) -> ControllerConfig:
+    def from_run(cls, run: RunConfig, method: int | None = None) -> ControllerConfig:
+        """The run's controller fields; ``method`` overrides the run's."""
         fields = controller_fields(run)
+        if method is not None:
+            fields["method"] = method
         return cls(**{**fields, "beta_params": dict(fields["beta_params"])})
 
     @property
@@ -91,7 +104,7 @@ class Method1Controller:
         self._eta, self._alpha = config.eta, config.alpha
         self._sum_args = (config.lead, config.eta, config.pursuit_terms)
 
-    def __call__(self, obs: Sensor) -> tuple[Command, Telemetry]:
+    def __call__(self, obs: Sensor) -> tuple[Vec, dict[str, TelemetryValue]]:
         heading = obs.heading
         if heading is None:
             raise ObservationError(f"step {obs.k}: Method 1 needs the reading's heading, got nil")
@@ -104,7 +117,7 @@ class Method1Controller:
         vx = gx + alpha * (rx - sx)
         vy = gy + alpha * (ry - sy)
         body = (ch * vx + sh * vy, -sh * vx + ch * vy)
-        return Command(obs.k, body), Telemetry(obs.k, tau)
+        return body, dict(METHOD1_TELEMETRY)
 
 
 class Method2Controller:
@@ -123,7 +136,7 @@ class Method2Controller:
         self._eta, self._alpha, self._lead = config.eta, config.alpha, config.lead
         self._sum_args = (config.lead, config.eta, config.pursuit_terms)
 
-    def __call__(self, obs: Sensor) -> tuple[Command, Telemetry]:
+    def __call__(self, obs: Sensor) -> tuple[Vec, dict[str, TelemetryValue]]:
         alpha = self._alpha
         tau = phase(obs.phase0, obs.k, self._eta)
         c = self.correction
@@ -151,21 +164,32 @@ class Method2Controller:
             rotated = self.rng.random() < beta
             if rotated:
                 self.correction = c_est
-        telemetry = Telemetry(
-            k=obs.k, tau=tau, c=c, c_est=c_est, achievement=achievement, beta=beta, rotated=rotated
-        )
-        return Command(k=obs.k, v=(ux, uy)), telemetry
+        telemetry = {
+            "c": c, "c_est": c_est, "achievement": achievement, "beta": beta, "rotated": rotated
+        }  # fmt: skip
+        return (ux, uy), telemetry
 
 
 Controller = Method1Controller | Method2Controller
 
 
-def create_controller(
-    config: ControllerConfig, shape: Shape, *, rng: random.Random | None = None
-) -> Controller:
-    """Agent i's controller; Method 2 needs the agent's generator (see ``agent_rng``)."""
-    if config.method == 1:
-        return Method1Controller(config, shape)
-    if rng is None:
-        raise ConfigError("Method 2 needs a random generator (agent_rng(seed, index))")
-    return Method2Controller(config, shape, rng)
+def _no_params(context: Context, name: str) -> None:
+    if context.params:
+        raise ConfigError(
+            f"{name} takes no --controller-param (got {', '.join(sorted(context.params))}): "
+            "its parameters are the run's (--alpha, --beta, --estimator, ...)"
+        )
+
+
+def method1(context: Context) -> Method1Controller:
+    """The plug-in factory of Method 1 (``agents.controllers:method1``)."""
+    _no_params(context, "method1")
+    return Method1Controller(ControllerConfig.from_run(context.config, 1), context.shape)
+
+
+def method2(context: Context) -> Method2Controller:
+    """The plug-in factory of Method 2 (``agents.controllers:method2``), drawing its
+    rotations from the agent's own generator."""
+    _no_params(context, "method2")
+    config = ControllerConfig.from_run(context.config, 2)
+    return Method2Controller(config, context.shape, context.rng)

@@ -22,10 +22,9 @@ from dataclasses import dataclass
 
 import zenoh
 
-from agents.controllers import Controller, ControllerConfig, agent_rng, create_controller
 from agents.errors import AgentsError
+from agents.plugin import PluginController, create_controller, plugin_of
 from agents.runconfig import RunConfig
-from agents.shapes import shape_from_spec
 from agents.window import STEP_WINDOW, StepWindow
 from bus import keys
 from bus.callbacks import direct
@@ -43,6 +42,7 @@ class AgentNodeConfig:
     bus: BusConfig
     run_config: RunConfig | None = None  # None: ask the world's world/run
     wait: float = 30.0  # seconds to wait for the hub and the world
+    controller: str | None = None  # where this host has the run's plug-in (default: its ref)
 
 
 REPORT_EVERY = 1.0  # seconds: agent-drops events at most this often while drops come
@@ -59,16 +59,19 @@ class AgentLoop:
 
     def __init__(
         self,
-        controller: Controller,
+        controller: PluginController,
         cmd: zenoh.Publisher,
         telemetry: zenoh.Publisher,
         report: Callable[[str], None],
         window: int = STEP_WINDOW,
+        on_failure: Callable[[str], None] | None = None,
     ) -> None:
         self.controller = controller
         self.cmd = cmd
         self.telemetry = telemetry
         self.report = report  # publishes an agent-drops event with this detail
+        self.on_failure = on_failure  # publishes a controller-error event with this detail
+        self.failure: str | None = None  # the controller's fault, once reported
         self.drops = DropCounts()
         self._reported_at = -math.inf
         self._reported: dict[str, int] = {}
@@ -104,6 +107,10 @@ class AgentLoop:
                 self.drop("unusable")
                 return
             self.steps.answered(reading.k)
+            if self.failure is None and self.controller.failure is not None:
+                self.failure = self.controller.failure  # the rover is stopped from now on
+                if self.on_failure is not None:
+                    self.on_failure(self.failure)
             try:
                 # telemetry first: once the world has the command, the step is complete
                 self.telemetry.put(telemetry.encode())
@@ -151,25 +158,38 @@ def main(cfg: AgentNodeConfig) -> int:
         if cfg.agent >= run_config.n_agents:
             log(name, f"no agent {cfg.agent} in a run of {run_config.n_agents}")
             return 2
-        controller = create_controller(
-            ControllerConfig.from_run(run_config),
-            shape_from_spec(run_config.shape),
-            rng=agent_rng(run_config.seed, cfg.agent),
-        )
+        try:
+            controller = create_controller(
+                run_config,
+                cfg.agent,
+                plugin=plugin_of(run_config, cfg.controller),
+                step_timeout=run_config.step_timeout,
+            )
+        except AgentsError as exc:  # the plug-in is missing, does not load or build
+            log(name, str(exc))
+            return 1
         events = reliable_publisher(session, keys.event(cfg.run))
 
-        def report(detail: str) -> None:
-            event = Event(kind="agent-drops", k=loop.last_k, agent=cfg.agent, detail=detail)
+        def publish(kind: str, detail: str) -> None:
+            event = Event(kind=kind, k=loop.last_k, agent=cfg.agent, detail=detail)
             try:
                 events.put(event.encode())
             except zenoh.ZError:  # the session is closing: the counts are in the log line
                 pass
+
+        def report(detail: str) -> None:
+            publish("agent-drops", detail)
+
+        def failed(detail: str) -> None:
+            log(name, f"the controller failed at {detail}: the rover is stopped")
+            publish("controller-error", detail)
 
         loop = AgentLoop(
             controller,
             reliable_publisher(session, keys.cmd(cfg.run, cfg.agent)),
             reliable_publisher(session, keys.telemetry(cfg.run, cfg.agent)),
             report,
+            on_failure=failed,
         )
         world_seen = threading.Event()
 

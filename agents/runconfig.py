@@ -12,6 +12,7 @@ from __future__ import annotations
 import dataclasses
 import json
 import math
+import re
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -29,6 +30,7 @@ METHODS = (1, 2)
 BETA_STRATEGIES = tuple(beta_strategies.STRATEGIES)  # named once, in agents/beta.py
 ESTIMATORS = ("matched", "paper")
 CLOCKS = ("lockstep", "realtime")
+INITIAL_LAYOUTS = ("circle", "random")
 KINEMATICS = ("single-integrator", "unicycle")  # world.kinematics has the unicycle's law
 # A TurtleBot3 Burger's limits (its specification; accelerations: turtlebot3_navigation2's
 # burger.yaml, acc_lim_x and acc_lim_theta)
@@ -60,6 +62,11 @@ MAX_SECONDS = 1e6  # dt, cmd_timeout, step_timeout (a timeout must fit threading
 # pursuit terms); a configuration whose bound exceeds what the world accepts
 # (MAX_DISPLACEMENT) would have its first commands rejected and its rovers never move.
 MAX_COMMAND = MAX_DISPLACEMENT
+# The plug-in's record: its reference, file name and parameters
+CONTROLLER_SPEC_FIELDS = ("ref", "file", "sha256", "params")
+SHA256_PATTERN = re.compile(r"[0-9a-f]{64}")
+MAX_REF = 256
+MAX_PARAMS = 64
 
 
 class RunConfigError(AgentsError, ValueError):
@@ -181,6 +188,13 @@ class RunConfig:
     max_range: float | None = None
     robots: tuple[int, ...] = ()
     pose_timeout: float = 1.0  # s: a real rover without a new pose for this long is lost
+    # The plug-in controller (agents.plugin.controller_spec: ref, file, sha256, params);
+    # None: the paper's method ``method`` names.
+    controller: dict[str, Any] | None = None
+    max_step: float | None = None  # the longest displacement of a step the world takes
+    # where the rovers start: "circle" (the paper's, of ``radius``), "random" (uniform in
+    # the disc of ``radius``, from the seed) or per agent [x, y] or [x, y, heading]
+    initial: str | list[list[float]] = "circle"
 
     def __post_init__(self) -> None:
         def bad(name: str, why: str) -> RunConfigError:
@@ -223,6 +237,35 @@ class RunConfig:
         self._check_rovers(bad)
         self._check_shape(bad)
         self._check_links(bad)
+        self._check_plugin(bad)
+
+    def _check_plugin(self, bad: Callable[[str, str], RunConfigError]) -> None:
+        """The plug-in's record (not its code: the agents load and check that) and the
+        world's bound on a step."""
+        if self.max_step is not None and not (
+            _is_finite(self.max_step) and 0.0 < self.max_step <= MAX_COMMAND
+        ):
+            raise bad("max_step", f"must be None (no bound) or a number in (0, {MAX_COMMAND:g}]")
+        self._check_initial(bad)
+        spec = self.controller
+        if spec is None:
+            return
+        if not isinstance(spec, dict) or set(spec) != set(CONTROLLER_SPEC_FIELDS):
+            raise bad("controller", f"must be a map of {', '.join(CONTROLLER_SPEC_FIELDS)}")
+        for name in ("ref", "file"):
+            if not isinstance(spec[name], str) or not 0 < len(spec[name]) <= MAX_REF:
+                raise bad("controller", f"{name} must be text of 1 to {MAX_REF} characters")
+        digest = spec["sha256"]
+        if not isinstance(digest, str) or not SHA256_PATTERN.fullmatch(digest):
+            raise bad("controller", "sha256 must be 64 lower-case hexadecimal digits")
+        params = spec["params"]
+        if not isinstance(params, dict) or len(params) > MAX_PARAMS:
+            raise bad("controller", f"params must be a map of at most {MAX_PARAMS} entries")
+        for key, value in params.items():
+            if not isinstance(key, str) or not 0 < len(key) <= MAX_REF:
+                raise bad("controller", f"params: {short_repr(key)} is no parameter name")
+            if not (_is_finite(value) or (isinstance(value, str) and len(value) <= MAX_REF)):
+                raise bad("controller", f"params: {key} must be a finite number or text")
 
     def _check_rovers(self, bad: Callable[[str, str], RunConfigError]) -> None:
         """Kinematic limits, sensor noise and range, real rovers."""
@@ -279,6 +322,34 @@ class RunConfig:
                 f"this shape, commands may reach {command:.3g}, beyond the {MAX_COMMAND:g} "
                 "the world accepts: lower alpha or the radius, or raise eta",
             )
+
+    def _check_initial(self, bad: Callable[[str, str], RunConfigError]) -> None:
+        initial = self.initial
+        if isinstance(initial, str):
+            if initial not in INITIAL_LAYOUTS:
+                raise bad("initial", f"must be one of {', '.join(INITIAL_LAYOUTS)} or poses")
+            return
+        if isinstance(initial, tuple):
+            initial = list(initial)
+        if not isinstance(initial, list) or len(initial) != self.n_agents:
+            raise bad(
+                "initial", f"must list one [x, y] or [x, y, heading] per agent ({self.n_agents})"
+            )
+        poses = []
+        for i, pose in enumerate(initial):
+            if (
+                not isinstance(pose, list | tuple)
+                or len(pose) not in (2, 3)
+                or len({len(p) for p in initial if isinstance(p, list | tuple)}) != 1
+                or not all(_is_finite(v) and abs(v) <= MAX_EXTENT for v in pose)
+            ):
+                raise bad(
+                    "initial",
+                    f"agent {i}: a pose is [x, y] or [x, y, heading] of finite numbers within "
+                    f"{MAX_EXTENT:g}, the same form for every agent",
+                )
+            poses.append([float(v) for v in pose])
+        object.__setattr__(self, "initial", poses)
 
     def _check_links(self, bad: Callable[[str, str], RunConfigError]) -> None:
         if self.links is None:
@@ -372,5 +443,8 @@ WIRE_OPTIONAL = {
         "max_range",
         "robots",
         "pose_timeout",
+        "controller",
+        "max_step",
+        "initial",
     )
 }

@@ -10,7 +10,7 @@ them. ``decode`` raises MessageError with a short ``reason`` (``decode``,
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Any, TypeVar
 
 import msgpack
@@ -36,6 +36,7 @@ EVENT_KINDS = (
     "recorder-back",  # world: a recorder's token is back; the run goes on
     "world-drops",  # world: rejected messages, by key kind and reason
     "agent-drops",  # agent: rejected readings, by reason
+    "controller-error",  # agent: its controller failed (detail: the step, one line); stopped
     "recorder-drops",  # recorder: rejected or quarantined messages, by key kind and reason
     "recorder-segment",  # recorder: a restarted recorder continues the log from here
 )
@@ -269,64 +270,89 @@ class Command(Record):
         return cls(k=_int(data, "k"), v=v)
 
 
+# A controller's telemetry map (Telemetry.fields): at most this many entries, names and
+# texts at most this long.
+MAX_TELEMETRY_FIELDS = 64
+MAX_TELEMETRY_NAME = 64
+MAX_TELEMETRY_TEXT = 256
+TelemetryValue = float | int | bool | str | None
+_RESERVED = frozenset({"k", "tau"})
+
+
+def check_telemetry(fields: Any) -> dict[str, TelemetryValue]:
+    """A controller's telemetry map as a dict: string names (not ``k`` or ``tau``), values
+    finite numbers, booleans, text or None; MessageError naming the first bad entry."""
+    if not isinstance(fields, dict):
+        raise MessageError("wrong-type", f"telemetry must be a map, got {_show(fields)}")
+    if len(fields) > MAX_TELEMETRY_FIELDS:
+        raise MessageError(
+            "out-of-range", f"telemetry has {len(fields)} fields > {MAX_TELEMETRY_FIELDS}"
+        )
+    for name, value in fields.items():
+        if not isinstance(name, str) or not 0 < len(name) <= MAX_TELEMETRY_NAME:
+            raise MessageError(
+                "wrong-type",
+                f"telemetry names are strings of 1 to {MAX_TELEMETRY_NAME} characters, "
+                f"got {_show(name)}",
+            )
+        if name in _RESERVED:
+            raise MessageError("wrong-type", f"telemetry field {name!r} is the message's own")
+        if value is None or isinstance(value, bool):
+            continue
+        if isinstance(value, str):
+            if len(value) > MAX_TELEMETRY_TEXT:
+                raise MessageError(
+                    "out-of-range", f"telemetry {name!r}: text of {len(value)} characters"
+                )
+            continue
+        _number(value, f"telemetry {name!r}")
+    return dict(fields)
+
+
 @dataclass(frozen=True, slots=True)
 class Telemetry(Record):
-    """agent i -> recorder: the controller's internal state at step k (None: not applicable)."""
+    """agent i -> recorder: step k's phase tau and the controller's own telemetry map.
+
+    ``fields`` is whatever the controller reports (``check_telemetry``'s rules); the
+    paper's Method 2 reports c, c_est, achievement, beta and rotated. On the wire the map
+    is {"k", "tau", then the fields in their order}.
+    """
 
     k: int
     tau: float
-    c: float | None = None
-    c_est: float | None = None
-    achievement: float | None = None
-    beta: float | None = None
-    rotated: bool = False
+    fields: dict[str, TelemetryValue] = field(default_factory=dict)
+
+    def get(self, name: str, default: TelemetryValue = None) -> TelemetryValue:
+        """The field ``name``, or ``default`` if the controller did not report it."""
+        return self.fields.get(name, default)
 
     def to_wire(self) -> dict:
-        return {
-            "k": self.k,
-            "tau": self.tau,
-            "c": self.c,
-            "c_est": self.c_est,
-            "achievement": self.achievement,
-            "beta": self.beta,
-            "rotated": self.rotated,
-        }
+        return {"k": self.k, "tau": self.tau, **self.fields}
 
     @classmethod
     def decode(cls, payload: bytes) -> Telemetry:
-        """``from_wire(unpack(payload))``, with a fast path for telemetry as agents send it
-        (every number a float, k an int >= 0: the recorder decodes N of them a step);
-        anything else takes the reference path."""
+        """``from_wire(unpack(payload))``, with a fast path for telemetry whose k is an int
+        >= 0, tau a finite float and every field None, a bool or a finite float (the
+        recorder decodes N of them a step); anything else takes the reference path."""
         data = _unpack_quietly(payload)
-        if type(data) is dict:
-            k, tau, rotated = data.get("k"), data.get("tau"), data.get("rotated")
-            c, c_est = data.get("c"), data.get("c_est")
-            achievement, beta = data.get("achievement"), data.get("beta")
-            if (
-                type(k) is int
-                and k >= 0
-                and type(tau) is float
-                and tau - tau == 0.0
-                and type(rotated) is bool
-                and _finite_or_none(c)
-                and _finite_or_none(c_est)
-                and _finite_or_none(achievement)
-                and _finite_or_none(beta)
-            ):
-                return cls(k, tau, c, c_est, achievement, beta, rotated)
+        if type(data) is dict and len(data) <= MAX_TELEMETRY_FIELDS + 2:
+            k, tau = data.pop("k", None), data.pop("tau", None)
+            if type(k) is int and k >= 0 and type(tau) is float and tau - tau == 0.0:
+                for name, value in data.items():
+                    if not (
+                        type(name) is str
+                        and 0 < len(name) <= MAX_TELEMETRY_NAME
+                        and (value is None or type(value) is bool or _finite_or_none(value))
+                    ):
+                        break
+                else:
+                    return cls(k, tau, data)
         return cls.from_wire(unpack(payload))
 
     @classmethod
     def from_wire(cls, data: dict) -> Telemetry:
-        return cls(
-            k=_int(data, "k"),
-            tau=_float(data, "tau"),
-            c=_optional_float(data, "c"),
-            c_est=_optional_float(data, "c_est"),
-            achievement=_optional_float(data, "achievement"),
-            beta=_optional_float(data, "beta"),
-            rotated=_bool(data, "rotated"),
-        )
+        fields = {name: value for name, value in data.items() if name not in _RESERVED}
+        return cls(k=_int(data, "k"), tau=_float(data, "tau"), fields=check_telemetry(fields))
 
 
 @dataclass(frozen=True, slots=True)

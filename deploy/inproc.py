@@ -22,9 +22,8 @@ from typing import Any
 
 from tqdm import tqdm
 
-from agents.controllers import ControllerConfig, agent_rng, create_controller
+from agents.plugin import create_controller, plugin_of
 from agents.runconfig import RunConfig
-from agents.shapes import shape_from_spec
 from bus import keys
 from bus.messages import Event
 from recorder.foxglove import ViewBuilder
@@ -99,10 +98,9 @@ def run_inproc(
     """
     start = time.perf_counter()
     clock = time.perf_counter
-    shape = shape_from_spec(config.shape)
-    controller_config = ControllerConfig.from_run(config)
+    plugin = plugin_of(config)
     controllers = [
-        create_controller(controller_config, shape, rng=agent_rng(config.seed, i))
+        create_controller(config, i, plugin=plugin, step_timeout=config.step_timeout)
         for i in range(config.n_agents)
     ]
     engine = StepEngine(config, model)
@@ -143,6 +141,11 @@ def run_inproc(
                     log.write(sensor_keys[i], t_ns, reading.encode())
                     log.write(cmd_keys[i], t_ns, cmd.encode())
                     log.write(telemetry_keys[i], t_ns, telemetry.encode())
+                    failure = controllers[i].failure
+                    if failure is not None and i not in engine.controller_errors:
+                        engine.controller_error(i, failure)  # the rover is stopped from now on
+                        error = Event("controller-error", k, agent=i, detail=failure)
+                        log.write(event_key, t_ns, error.encode())
                 agent_steps += len(readings)
                 times.world += (t1 - t0) + (t3 - t2)
                 times.controllers += t2 - t1

@@ -8,16 +8,25 @@ and nothing is written.
 from __future__ import annotations
 
 import argparse
+import json
 import math
 import os
 import re
 from pathlib import Path
 
 from agents.errors import AgentsError
+from agents.plugin import (
+    PluginError,
+    builtin_ref,
+    controller_spec,
+    create_controller,
+    load_plugin,
+)
 from agents.runconfig import (
     BETA_STRATEGIES,
     CLOCKS,
     ESTIMATORS,
+    INITIAL_LAYOUTS,
     KINEMATICS,
     MAX_RATE,
     MAX_SECONDS,
@@ -86,6 +95,36 @@ def add_run_options(parser: argparse.ArgumentParser) -> None:
         default=d.estimator,
         help="Method 2: the predecessor phase its frame estimate uses, matched "
         f"(the phase that made the last move) or paper (as printed) {_default(d.estimator)}",
+    )
+    run.add_argument(
+        "--controller",
+        default=None,
+        metavar="PATH.py|module[:NAME]",
+        help="the agents' control law: a plug-in file or module and its factory (default "
+        "make_controller); default: the paper's --method (docs/controllers.md)",
+    )
+    run.add_argument(
+        "--controller-param",
+        action="append",
+        default=[],
+        metavar="KEY=VALUE",
+        help="a parameter of the plug-in (repeatable; numbers become floats, the rest stays text)",
+    )
+    run.add_argument(
+        "--max-step",
+        type=float,
+        default=None,
+        metavar="X",
+        help="the longest displacement of one step the world takes, in the shape's units; "
+        "a longer command is rejected (default: no bound but the message format's)",
+    )
+    run.add_argument(
+        "--initial",
+        default="circle",
+        metavar="circle|random|FILE",
+        help="where the rovers start: circle (the paper's, of --radius), random (uniform in "
+        "the disc of --radius, from --seed), or a .json list / .csv rows of x,y[,heading] "
+        "per agent (default circle)",
     )
     run.add_argument(
         "--steps",
@@ -446,15 +485,70 @@ def run_config(
             "cmd_timeout": args.cmd_timeout,
             **{name: getattr(args, name) for name in ROVER_FIELDS},
         }
-        return RunConfig(**{**fields, **extra})
-    except RunConfigError as exc:
-        fail(parser, f"{_option_of(str(exc))}{exc}")
     except AgentsError as exc:
         fail(parser, f"--shape {args.shape}: {exc}")
+    plugin = None
+    try:
+        params = controller_params(args.controller_param)
+        if args.controller is not None:
+            plugin = load_plugin(args.controller)
+            fields["controller"] = controller_spec(plugin, params)
+        elif params:
+            raise PluginError("--controller-param needs --controller")
+    except PluginError as exc:
+        fail(parser, f"--controller: {exc}")
+    fields["initial"] = initial_option(parser, args.initial)
+    try:
+        config = RunConfig(**{**fields, "max_step": args.max_step, **extra})
+    except RunConfigError as exc:
+        fail(parser, f"{_option_of(str(exc))}{exc}")
+    try:  # its factory checks its parameters: a bad one stops the run before it starts
+        create_controller(config, 0, plugin=plugin)
+    except AgentsError as exc:
+        fail(parser, f"--controller {args.controller or builtin_ref(config.method)}: {exc}")
+    return config
+
+
+def initial_option(parser: argparse.ArgumentParser, text: str) -> str | list:
+    """--initial: a layout's name, or the poses of a .json or .csv file (exit 2 naming a
+    file that cannot be read; RunConfig checks the poses)."""
+    if text in INITIAL_LAYOUTS:
+        return text
+    path = Path(text)
+    try:
+        body = path.read_text(encoding="utf-8")
+        if path.suffix.lower() == ".json":
+            return json.loads(body)
+        if path.suffix.lower() == ".csv":
+            rows = [line.split(",") for line in body.splitlines() if line.strip()]
+            return [[float(v) for v in row] for row in rows]
+    except (OSError, ValueError, RecursionError) as exc:
+        fail(parser, f"--initial {text}: cannot read it: {exc}")
+    fail(parser, f"--initial {text}: use {' or '.join(INITIAL_LAYOUTS)}, or a .json or .csv file")
+
+
+def controller_params(items: list[str]) -> dict[str, float | str]:
+    """The --controller-param KEY=VALUE items as a map: finite numbers become floats,
+    the rest stays text; PluginError naming a bad item."""
+    params: dict[str, float | str] = {}
+    for item in items:
+        key, sep, text = item.partition("=")
+        key = key.strip()
+        if not sep or not key.isidentifier():
+            raise PluginError(f"--controller-param {item!r}: expected KEY=VALUE, KEY a name")
+        try:
+            value: float | str = float(text)
+        except ValueError:
+            value = text
+        if isinstance(value, float) and not math.isfinite(value):
+            raise PluginError(f"--controller-param {item!r}: not a finite number")
+        params[key] = value
+    return params
 
 
 # the rovers' and sensors' options: the RunConfig fields added after the paper's settings
-ROVER_FIELDS = tuple(WIRE_OPTIONAL)
+PLUGIN_FIELDS = ("controller", "max_step", "initial")  # --controller, --max-step, --initial
+ROVER_FIELDS = tuple(name for name in WIRE_OPTIONAL if name not in PLUGIN_FIELDS)
 OPTION_OF_FIELD = {"n_agents": "--agents", "run_id": "--run-id"}
 
 

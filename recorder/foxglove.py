@@ -82,7 +82,7 @@ SHAPE_FITTED = (0.17, 0.63, 0.17, 0.9)
 SHAPE_INITIAL = (0.17, 0.63, 0.17, 0.25)
 WARNING_EVENTS = frozenset(
     {"agent-lost", "agent-timeout", "stall", "recorder-lost", "world-drops", "agent-drops",
-     "recorder-drops"}
+     "recorder-drops", "controller-error"}
 )  # fmt: skip
 
 METRICS_SCHEMA = {

@@ -58,6 +58,9 @@ class StepEngine:
         self._up = [self.link_stats[i]["up"] for i in range(n)]
         self.rejected = Rejections()
         self.moved = False  # whether any rover has moved
+        self.controller_errors: dict[int, str] = {}  # agent: its controller's fault
+        # the longest displacement of a step taken (None: only MAX_DISPLACEMENT's bound)
+        self._max_step_sq = None if config.max_step is None else config.max_step**2
 
     @property
     def n_agents(self) -> int:
@@ -170,6 +173,7 @@ class StepEngine:
             and self.alive[agent]
             and -MAX_DISPLACEMENT <= vx <= MAX_DISPLACEMENT  # also false for nan
             and -MAX_DISPLACEMENT <= vy <= MAX_DISPLACEMENT
+            and (self._max_step_sq is None or vx * vx + vy * vy <= self._max_step_sq)
         ):
             return None
         if not self.alive[agent]:
@@ -286,7 +290,17 @@ class StepEngine:
         }
         if self.model.sensors.max_range is not None:
             out["sensors"] = self.sensor_counts()
+        if self.controller_errors:
+            out["controller_errors"] = {
+                str(i): detail for i, detail in sorted(self.controller_errors.items())
+            }
         return out
+
+    def controller_error(self, agent: int, detail: str) -> None:
+        """Agent ``agent``'s controller failed (its controller-error event): its rover is
+        stopped; the summary names it. The first report of an agent counts."""
+        if 0 <= agent < self.n_agents:
+            self.controller_errors.setdefault(agent, detail)
 
     def sensor_counts(self) -> dict[str, Any]:
         """Readings lost beyond the sensors' range: ``lost`` (no reading sent) and

@@ -34,6 +34,7 @@ from world.sensors import SensorModel
 
 # The stream of the run seed that draws the body frames (agents use their own streams).
 FRAME_STREAM = 0x5F5A
+INITIAL_STREAM = 0x1A17  # the random initial layout's stream of the seed
 
 
 def initial_positions(n_agents: int, radius: float = 15.0) -> np.ndarray:
@@ -46,6 +47,27 @@ def draw_frames(n_agents: int, seed: int, frame_spread: float = math.pi) -> np.n
     """psi_i uniform in [-frame_spread, frame_spread), drawn from the run seed."""
     rng = np.random.default_rng([seed, FRAME_STREAM])
     return rng.uniform(-frame_spread, frame_spread, n_agents)
+
+
+def random_positions(n_agents: int, seed: int, radius: float) -> np.ndarray:
+    """N positions uniform in the disc of ``radius``, drawn from the run seed."""
+    rng = np.random.default_rng([seed, INITIAL_STREAM])
+    r = radius * np.sqrt(rng.uniform(0.0, 1.0, n_agents))
+    a = rng.uniform(0.0, 2.0 * np.pi, n_agents)
+    return np.stack([r * np.cos(a), r * np.sin(a)], axis=1)
+
+
+def start_poses(config: RunConfig) -> tuple[np.ndarray, np.ndarray]:
+    """(x_i(0), psi_i) of ``config.initial``: the paper's circle, a random layout, or
+    the configured poses (their headings, where given, replace the drawn frames)."""
+    n = config.n_agents
+    psi = draw_frames(n, config.seed, config.frame_spread)
+    if config.initial == "circle":
+        return initial_positions(n, config.radius), psi
+    if config.initial == "random":
+        return random_positions(n, config.seed, config.radius), psi
+    poses = np.array(config.initial, dtype=float)
+    return poses[:, :2], (poses[:, 2] if poses.shape[1] == 3 else psi)
 
 
 def config_step_seconds(config: RunConfig) -> float:
@@ -118,8 +140,7 @@ class WorldModel:
     @classmethod
     def from_config(cls, config: RunConfig) -> WorldModel:
         return cls(
-            initial_positions(config.n_agents, config.radius),
-            draw_frames(config.n_agents, config.seed, config.frame_spread),
+            *start_poses(config),
             with_heading=config.method == 1,
             dt=config.dt,
             kinematics=config.kinematics,

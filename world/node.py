@@ -244,6 +244,16 @@ class Inbox:
 
 
 class WorldNode:
+    def on_event(self, sample: zenoh.Sample) -> None:
+        """An agent's controller-error event: the summary names the agent and the fault
+        (other events, the world's own among them, are the recorder's)."""
+        try:
+            event = Event.decode(sample.payload.to_bytes())
+        except MessageError:
+            return  # the recorder counts it
+        if event.kind == "controller-error" and event.agent is not None:
+            self.engine.controller_error(event.agent, event.detail[:300])
+
     def __init__(self, cfg: WorldNodeConfig, session: zenoh.Session, stop: StopFlag) -> None:
         self.cfg = cfg
         self.config = cfg.run_config
@@ -782,6 +792,7 @@ def main(cfg: WorldNodeConfig) -> int:
                 keys.recorder_token(run), inbox.on_recorder_token, history=True
             ),
             session.declare_subscriber(keys.recorder_flushed(run), inbox.on_flushed),
+            session.declare_subscriber(keys.event(run), node.on_event),
             *(
                 session.declare_subscriber(keys.pose(run, i), direct(node.poses.callback(i)))
                 for i in cfg.run_config.robots

@@ -1,0 +1,1 @@
+"""Example controller plug-ins from the cyclic-pursuit literature (docs/controllers.md)."""
