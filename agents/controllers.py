@@ -15,9 +15,9 @@ import hashlib
 import math
 import random
 from dataclasses import dataclass, field
-from typing import TYPE_CHECKING
 
 from agents.beta import BetaStrategy, create_beta
+from agents.context import Context
 from agents.errors import ConfigError, ObservationError
 from agents.phase import phase
 from agents.runconfig import (
@@ -29,9 +29,6 @@ from agents.runconfig import (
 )
 from agents.shapes import Shape
 from bus.messages import Sensor, TelemetryValue
-
-if TYPE_CHECKING:  # agents.plugin builds controllers: it imports this module
-    from agents.plugin import Context
 
 # Below this length (in the units of the shape's derivative) a displacement or a
 # tangent has no usable direction, and Method 2 makes no estimate that step.

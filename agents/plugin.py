@@ -25,7 +25,6 @@ import importlib
 import importlib.util
 import math
 import numbers
-import random
 import sys
 import time
 from collections.abc import Callable, Mapping
@@ -34,11 +33,12 @@ from pathlib import Path
 from types import ModuleType
 from typing import Any
 
+from agents.context import Context
 from agents.controllers import agent_rng
 from agents.errors import AgentsError, ObservationError
 from agents.phase import phase
 from agents.runconfig import RunConfig
-from agents.shapes import Shape, shape_from_spec
+from agents.shapes import shape_from_spec
 from bus.errors import MessageError
 from bus.messages import Command, Sensor, Telemetry, check_telemetry
 
@@ -51,21 +51,6 @@ Step = Callable[[Sensor], Any]
 
 class PluginError(AgentsError, ValueError):
     """A plug-in that cannot be found, loaded or built, or does not match its record."""
-
-
-@dataclass(frozen=True)
-class Context:
-    """What a controller is built from: who this agent is and the run's constants."""
-
-    index: int  # i, this agent's index
-    n_agents: int
-    eta: float  # the phase step: one lap of the shape in 1 / eta steps
-    alpha: float  # the pursuit gain of the paper's methods
-    seed: int
-    rng: random.Random  # this agent's own generator (agent_rng(seed, i)): same in every process
-    shape: Shape  # the desired shape: point(t), tangent(t) for t in [0, 1)
-    params: Mapping[str, float | str]  # --controller-param KEY=VALUE
-    config: RunConfig  # the whole run configuration
 
 
 @dataclass(frozen=True)

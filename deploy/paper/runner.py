@@ -80,10 +80,11 @@ def telemetry_by_period(log: RunLog, config: RunConfig) -> tuple[list, list]:
             s = t.k // period
             if not 0 <= s < periods:
                 continue
-            if t.beta is not None:
-                sums[s] += t.beta
+            step_beta = t.get("beta")  # Method 2's telemetry field
+            if isinstance(step_beta, float):
+                sums[s] += step_beta
                 counts[s] += 1
-            rotations[s] += bool(t.rotated)
+            rotations[s] += t.get("rotated") is True
     beta = [sums[s] / counts[s] if counts[s] else None for s in range(periods)]
     return beta, rotations
 

@@ -9,15 +9,10 @@ import time
 import pytest
 import zenoh
 
-from agents.controllers import (
-    ControllerConfig,
-    Method1Controller,
-    agent_rng,
-    create_controller,
-)
 from agents.node import STEP_WINDOW, AgentLoop
 from agents.phase import initial_phase, phase
-from agents.shapes import builtin_shape
+from agents.plugin import create_controller
+from agents.runconfig import RunConfig
 from bus import keys
 from bus.messages import Command, Sensor, Telemetry
 from bus.session import BusConfig, open_session
@@ -26,7 +21,6 @@ from bus.shell import reliable_publisher
 pytestmark = pytest.mark.processes  # a Zenoh session
 
 RUN = "loop"
-SHAPE = builtin_shape("fourier1")
 PHASE0 = initial_phase(1, 3)
 
 
@@ -81,7 +75,7 @@ def session():
 
 
 def method1():
-    return Method1Controller(ControllerConfig(method=1, n_agents=3), SHAPE)
+    return create_controller(RunConfig(run_id=RUN, n_agents=3, method=1), 1)
 
 
 def test_a_reading_far_ahead_does_not_make_the_real_ones_stale(session):
@@ -139,8 +133,8 @@ def test_stale_and_malformed_readings_are_counted_and_reported(session):
 
 @pytest.mark.parametrize("method", [1, 2])
 def test_a_restarted_agent_accepts_its_first_reading_and_rejoins_at_its_phase(session, method):
-    config = ControllerConfig(method=method, n_agents=3, beta="time-decrease")
-    h = Harness(session, create_controller(config, SHAPE, rng=agent_rng(0, 1)))
+    config = RunConfig(run_id=RUN, method=method, n_agents=3, beta="time-decrease")
+    h = Harness(session, create_controller(config, 1))
     assert h.loop.last_k == -1
     h.feed(700, 701)
     assert h.answered_steps(2) == [700, 701]
@@ -154,9 +148,9 @@ def test_a_restarted_agent_accepts_its_first_reading_and_rejoins_at_its_phase(se
 def test_tau_comes_from_k_and_phase0_not_from_a_count_of_readings(method):
     """A controller that saw every reading and one that sees only the last agree on tau
     (and, for the stateless Method 1, on the command)."""
-    config = ControllerConfig(method=method, n_agents=3)
-    always = create_controller(config, SHAPE, rng=agent_rng(0, 1))
-    restarted = create_controller(config, SHAPE, rng=agent_rng(0, 1))
+    config = RunConfig(run_id=RUN, method=method, n_agents=3)
+    always = create_controller(config, 1)
+    restarted = create_controller(config, 1)
     for k in range(0, 250):
         command, telemetry = always(Sensor.decode(reading(k)))
     late_command, late_telemetry = restarted(Sensor.decode(reading(249)))

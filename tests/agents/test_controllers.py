@@ -9,7 +9,6 @@ from agents.controllers import (
     Method1Controller,
     Method2Controller,
     agent_rng,
-    create_controller,
     wrap,
 )
 from agents.errors import ConfigError, ObservationError
@@ -28,7 +27,7 @@ def test_method1_command_is_the_spec_formula():
     cfg = ControllerConfig(method=1, n_agents=3)
     ctrl = Method1Controller(cfg, SHAPE)
     obs = reading(k=7, rel=(3.0, -4.0), heading=1.1, phase0=initial_phase(2, 3))
-    cmd, telemetry = ctrl(obs)
+    v_body, telemetry = ctrl(obs)
     tau = (initial_phase(2, 3) + 7 * 0.01) % 1.0
     L = 33
     offsets = tau + 1 / 3 - 0.01 * np.arange(1, L + 1)
@@ -36,10 +35,8 @@ def test_method1_command_is_the_spec_formula():
     R = np.array([[math.cos(psi), -math.sin(psi)], [math.sin(psi), math.cos(psi)]])
     r_world = R @ np.array([3.0, -4.0])
     v = SHAPE.tangents(np.array([tau]))[0] + 0.01 * (r_world - SHAPE.tangents(offsets).sum(axis=0))
-    assert np.allclose(R @ np.array(cmd.v), v, rtol=1e-12, atol=1e-12)
-    assert cmd.k == telemetry.k == 7
-    assert telemetry.tau == pytest.approx(tau)
-    assert telemetry.c is None and not telemetry.rotated
+    assert np.allclose(R @ np.array(v_body), v, rtol=1e-12, atol=1e-12)
+    assert telemetry["c"] is None and not telemetry["rotated"]
 
 
 def test_method1_needs_the_heading():
@@ -50,12 +47,13 @@ def test_method1_needs_the_heading():
 
 def test_method2_first_step_makes_no_estimate():
     ctrl = Method2Controller(ControllerConfig(method=2, n_agents=3), SHAPE, agent_rng(0, 0))
-    cmd, telemetry = ctrl(reading(heading=None))
-    assert telemetry.c_est is None and telemetry.achievement is None and not telemetry.rotated
-    assert telemetry.beta == 0.1  # constant
+    v, telemetry = ctrl(reading(heading=None))
+    assert telemetry["c_est"] is None and telemetry["achievement"] is None
+    assert not telemetry["rotated"]
+    assert telemetry["beta"] == 0.1  # constant
     # with c = 0 the command is Method 1's in the body frame with psi = 0
     m1, _ = Method1Controller(ControllerConfig(method=1, n_agents=3), SHAPE)(reading(heading=0.0))
-    assert cmd.v == pytest.approx(m1.v, abs=1e-12)
+    assert v == pytest.approx(m1, abs=1e-12)
 
 
 @pytest.mark.parametrize("estimator", ["matched", "paper"])
@@ -75,11 +73,11 @@ def test_method2_estimate_recovers_the_predecessor_rotation(estimator):
         k=k, rel=rel, rel_prev=(rel[0] - d[0], rel[1] - d[1]), heading=None, phase0=phase0
     )
     _, telemetry = ctrl(obs)
-    assert telemetry.c_est == pytest.approx(a, abs=1e-12)
-    assert telemetry.achievement == pytest.approx(a, abs=1e-12)
-    assert telemetry.rotated and telemetry.c == 0.0  # the command used c(k) = 0
+    assert telemetry["c_est"] == pytest.approx(a, abs=1e-12)
+    assert telemetry["achievement"] == pytest.approx(a, abs=1e-12)
+    assert telemetry["rotated"] and telemetry["c"] == 0.0  # the command used c(k) = 0
     _, after = ctrl(reading(k=k + 1, heading=None, phase0=phase0))
-    assert after.c == pytest.approx(a)
+    assert after["c"] == pytest.approx(a)
 
 
 def test_method2_rotations_follow_beta_and_the_seeded_generator():
@@ -89,11 +87,11 @@ def test_method2_rotations_follow_beta_and_the_seeded_generator():
     ]
     runs = []
     for _ in range(2):
-        ctrl = create_controller(cfg, SHAPE, rng=agent_rng(5, 2))
-        runs.append([ctrl(o)[1].rotated for o in obs])
+        ctrl = Method2Controller(cfg, SHAPE, agent_rng(5, 2))
+        runs.append([ctrl(o)[1]["rotated"] for o in obs])
     assert runs[0] == runs[1]
-    other = create_controller(cfg, SHAPE, rng=agent_rng(5, 3))
-    assert [other(o)[1].rotated for o in obs] != runs[0]
+    other = Method2Controller(cfg, SHAPE, agent_rng(5, 3))
+    assert [other(o)[1]["rotated"] for o in obs] != runs[0]
     assert 0.08 < sum(runs[0]) / len(obs) < 0.12
 
 
@@ -149,11 +147,6 @@ def test_pursuit_terms():
 def test_bad_controller_configuration_is_named(kwargs, message):
     with pytest.raises(ConfigError, match=message):
         ControllerConfig(**kwargs)
-
-
-def test_method2_needs_a_generator():
-    with pytest.raises(ConfigError, match="random generator"):
-        create_controller(ControllerConfig(method=2, n_agents=3), SHAPE)
 
 
 def test_the_controller_configuration_is_the_run_configurations_controller_fields():

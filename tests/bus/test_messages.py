@@ -10,7 +10,7 @@ RECORDS = [
     Sensor(k=3, t=0.15, rel=(1.5, -2.0), rel_prev=(1.0, -2.5), heading=0.25, phase0=0.75),
     Sensor(k=0, t=0.0, rel=(1.5, -2.0), rel_prev=None, heading=None, phase0=0.0),
     Command(k=3, v=(0.1, -1e-300)),
-    Telemetry(k=3, tau=0.5, c=0.1, c_est=-0.2, achievement=0.3, beta=0.01, rotated=True),
+    Telemetry(3, 0.5, {"c": 0.1, "c_est": -0.2, "achievement": 0.3, "beta": 0.01, "rotated": True}),
     Telemetry(k=0, tau=0.25),
     WorldState(
         k=2,
@@ -74,7 +74,11 @@ def test_malformed_sensor_and_state():
     with pytest.raises(MessageError, match="alive"):
         WorldState.from_wire({**state, "alive": [1, 0]})
     with pytest.raises(MessageError, match="rotated"):
-        Telemetry.from_wire({**RECORDS[3].to_wire(), "rotated": 1})
+        Telemetry.from_wire({**RECORDS[3].to_wire(), "rotated": [1]})
+    with pytest.raises(MessageError, match="non-finite"):
+        Telemetry.from_wire({**RECORDS[3].to_wire(), "beta": math.nan})
+    with pytest.raises(MessageError, match="1 to 64"):
+        Telemetry.from_wire({**RECORDS[3].to_wire(), 7: 1.0})
 
 
 def _reference(cls, payload):

@@ -115,7 +115,16 @@ valid_records = {
         step,
         st.tuples(*[st.floats(-MAX_DISPLACEMENT, MAX_DISPLACEMENT)] * 2),
     ),
-    Telemetry: st.builds(Telemetry, step, finite, *[st.none() | finite] * 4, st.booleans()),
+    Telemetry: st.builds(
+        Telemetry,
+        step,
+        finite,
+        st.dictionaries(
+            st.text(min_size=1, max_size=64).filter(lambda name: name not in ("k", "tau")),
+            st.none() | st.booleans() | finite | st.integers(-(2**63), 2**63) | st.text(max_size=9),
+            max_size=8,
+        ),
+    ),
     WorldState: st.integers(0, 6).flatmap(
         lambda n: st.builds(
             WorldState,

@@ -106,7 +106,9 @@ def test_method2_is_rotation_equivariant(tmp_path, beta):
     _, b = turned.positions()
     size = np.ptp(a.reshape(-1, 2), axis=0).max()
     assert np.abs(rotate(a, angle) - b).max() < 1e-9 * size
-    assert [t.rotated for t in base.telemetry(0)] == [t.rotated for t in turned.telemetry(0)]
+    assert [t.get("rotated") for t in base.telemetry(0)] == [
+        t.get("rotated") for t in turned.telemetry(0)
+    ]
 
 
 def test_method1_path_does_not_depend_on_the_body_frames(tmp_path):

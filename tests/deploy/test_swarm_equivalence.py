@@ -12,9 +12,8 @@ engine applied. test_swarm.py checks the transport itself on two configurations.
 import numpy as np
 import pytest
 
-from agents.controllers import ControllerConfig, agent_rng, create_controller
+from agents.plugin import create_controller
 from agents.runconfig import BETA_STRATEGIES, ESTIMATORS, RunConfig
-from agents.shapes import shape_from_spec
 from bus import keys
 from bus.links import LinkTable
 from bus.messages import Command, Sensor
@@ -33,11 +32,7 @@ CASES = [
 def replay_agent(log, i):
     """Agent i's answers to the log's readings, as an agent process computes them."""
     config = RunConfig.from_wire(log.config.to_wire())  # what world/run and run.json carry
-    controller = create_controller(
-        ControllerConfig.from_run(config),
-        shape_from_spec(config.shape),
-        rng=agent_rng(config.seed, i),
-    )
+    controller = create_controller(config, i)
     answers = []
     for m in log.on(keys.sensor(config.run_id, i)):
         cmd, telemetry = controller(Sensor.decode(m.data))

@@ -142,11 +142,11 @@ def test_every_viewing_channel_decodes_with_its_schema(method2_log):
         assert m["pred_max"] == pytest.approx(gaps.max())
         if k < STEPS:  # the final state has no telemetry after it
             tele = [log.telemetry(i)[k] for i in range(N)]
-            achievements = [x.achievement for x in tele if x.achievement is not None]
+            achievements = [x.get("achievement") for x in tele if x.get("achievement") is not None]
             assert m.get("achievement") == (
                 pytest.approx(np.mean(achievements)) if achievements else None
             )
-            assert m["beta"] == pytest.approx(np.mean([x.beta for x in tele]))
+            assert m["beta"] == pytest.approx(np.mean([x.get("beta") for x in tele]))
 
     # the events: one foxglove.Log per event, in order
     events = [Event.decode(m.data) for m in log.on(keys.event("fx"))]
@@ -191,7 +191,7 @@ def test_lost_and_real_rovers_are_coloured_and_bad_messages_make_nothing(tmp_pat
     with LogWriter(tmp_path / "l.mcap", config, views=ViewBuilder(config)) as writer:
         writer.write(state_key, 100, pack(wire))
         writer.write(keys.telemetry("lost", 0), 100,
-                     Telemetry(1, 0.5, achievement=0.5, beta=0.2).encode())  # fmt: skip
+                     Telemetry(1, 0.5, {"achievement": 0.5, "beta": 0.2}).encode())  # fmt: skip
     views = decoded(tmp_path / "l.mcap")
     scene = views[SCENE_TOPIC][0][3]
     colours = [tuple(round(c, 2) for c in (e.arrows[0].color.r, e.arrows[0].color.a))

@@ -11,9 +11,8 @@ import math
 
 import pytest
 
-from agents.controllers import ControllerConfig, agent_rng, create_controller
+from agents.plugin import create_controller
 from agents.runconfig import RunConfig
-from agents.shapes import shape_from_spec
 from bus import keys
 from bus.messages import Event, Telemetry, WorldState, pack, unpack
 from recorder.foxglove import (
@@ -38,11 +37,7 @@ def swarm_messages(config: RunConfig, lose: dict[int, int] | None = None,
     ``lose``: agent -> the step from which it is lost (it stops); real rovers
     (``config.robots``) are driven round a circle by hand and flagged ``real`` in the
     states; ``headings``: the states carry the model's headings (a kinematic model's)."""
-    shape = shape_from_spec(config.shape)
-    controllers = [
-        create_controller(ControllerConfig.from_run(config), shape, rng=agent_rng(config.seed, i))
-        for i in range(config.n_agents)
-    ]
+    controllers = [create_controller(config, i) for i in range(config.n_agents)]
     engine = StepEngine(config)
     run, lose = config.run_id, lose or {}
     real = [i in config.robots for i in range(config.n_agents)]
@@ -165,8 +160,8 @@ def test_zero_values_and_bad_messages():
         wire |= {"real": real} if real else {}
         t = k * 100_000_000
         messages.append((state_key, t, pack(wire)))
-        messages.append((keys.telemetry("zero", 1), t,
-                         Telemetry(k, 0.25, achievement=0.5, beta=0.0).encode()))  # fmt: skip
+        telemetry = Telemetry(k, 0.25, {"achievement": 0.5, "beta": 0.0})
+        messages.append((keys.telemetry("zero", 1), t, telemetry.encode()))
     messages.append((keys.event("zero"), 10**9, Event("stall", 4, detail="x").encode()))
     out = assert_same(config, messages)
     assert len(scenes(out)) == 5 and out[-1].topic == METRICS_TOPIC

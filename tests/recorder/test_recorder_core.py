@@ -64,7 +64,7 @@ def streams(steps, latency=0):
             for i in range(N):
                 world.append((keys.sensor(RUN, i), sensor(k)))
                 at = len(world) - 1
-                telemetry = Telemetry(k=k, tau=0.5, rotated=False).encode()
+                telemetry = Telemetry(k=k, tau=0.5, fields={"rotated": False}).encode()
                 agents[i].append((at, keys.telemetry(RUN, i), telemetry))
                 agents[i].append((at, keys.cmd(RUN, i), Command(k=k, v=(0.1, 0.2)).encode()))
     world.append((keys.event(RUN), Event("run-end", steps).encode()))

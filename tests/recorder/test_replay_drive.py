@@ -81,7 +81,7 @@ def test_method_1_replays_exactly(tmp_path):
 @pytest.mark.parametrize("beta", ["constant", "time-increase"])
 def test_method_2_with_rotations_replays_exactly(tmp_path, beta):
     log = make_log(tmp_path, "m2", method=2, beta=beta)
-    rotations = [t.rotated for i in range(3) for t in read_log(log).telemetry(i)]
+    rotations = [t.get("rotated") for i in range(3) for t in read_log(log).telemetry(i)]
     assert sum(rotations) >= 5  # the agents drew rotations: the draws must replay too
     proc = drive(log, tmp_path / "cf.mcap", "--drive-agent", "1")
     assert proc.returncode == 0, proc.stderr
