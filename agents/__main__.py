@@ -25,6 +25,13 @@ def parse(argv: list[str] | None = None) -> AgentNodeConfig:
         help="the run configuration (JSON); default: ask the world",
     )
     parser.add_argument(
+        "--controller",
+        default=None,
+        metavar="PATH.py|module[:NAME]",
+        help="where this host has the run's plug-in controller (default: where the run's "
+        "configuration names it); its source must be the configured one (its sha256)",
+    )
+    parser.add_argument(
         "--wait",
         type=float,
         default=30.0,
@@ -45,6 +52,7 @@ def parse(argv: list[str] | None = None) -> AgentNodeConfig:
         bus=bus_config(parser, args),
         run_config=run_config,
         wait=args.wait,
+        controller=args.controller,
     )
 
 

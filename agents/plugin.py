@@ -159,7 +159,11 @@ def plugin_of(config: RunConfig, local: str | None = None) -> Plugin:
     """
     spec = config.controller
     if spec is None:
-        return load_plugin(local or builtin_ref(config.method))
+        if local is not None:
+            raise PluginError(
+                f"controller {local!r}: the run has no plug-in, it runs Method {config.method}"
+            )
+        return load_plugin(builtin_ref(config.method))
     plugin = load_plugin(local or spec["ref"])
     if plugin.sha256 != spec["sha256"]:
         raise PluginError(

@@ -71,6 +71,8 @@ def print_report(args, report: RunReport, extra: str, stop: SignalFlag) -> int:
         if line:
             say(line)
     say(report_lines.rejected_line(world, report.drops))
+    for agent, detail in report_lines.controller_errors(world).items():
+        say(f"controller of agent {agent}: {detail}")
     if report.restarts:
         say(f"restarted: {', '.join(f'{n} {c}x' for n, c in sorted(report.restarts.items()))}")
     if result.status == 0 and not args.no_eval:

@@ -89,11 +89,24 @@ def outcome(report: RunReport) -> Outcome:
             "failed: the rovers never moved (no command reached them: a dropout of 1, "
             "or a latency longer than the run?)",
         )
+    failed = controller_errors(world)
+    if failed:
+        who = f"agent {', '.join(failed)}" if len(failed) == 1 else f"agents {', '.join(failed)}"
+        stopped = "its rover" if len(failed) == 1 else "their rovers"
+        return Outcome(1, f"failed: the controller of {who} failed ({stopped} stopped)")
     if not report.log_complete:
         return Outcome(1, "failed: the log is incomplete (its writer did not finish it)")
     if report.world_status not in (None, 0):
         return Outcome(1, f"failed: the world ended with {describe_exit(report.world_status)}")
     return Outcome(0, "done")
+
+
+def controller_errors(world: Mapping[str, Any]) -> dict[str, str]:
+    """The summary's controller_errors: agent -> the fault's line (empty: none)."""
+    errors = world.get("controller_errors")
+    if not isinstance(errors, Mapping):
+        return {}
+    return {str(agent): str(detail) for agent, detail in errors.items()}
 
 
 def rate_line(report: RunReport) -> str:
