@@ -9,7 +9,9 @@ import argparse  # noqa: E402
 import sys  # noqa: E402
 
 from agents.cli import config_option  # noqa: E402
+from agents.errors import AgentsError  # noqa: E402
 from agents.node import AgentNodeConfig, main  # noqa: E402
+from agents.plugin import plugin_of  # noqa: E402
 from bus.cli import add_bus_options, bus_config  # noqa: E402
 from bus.shell import run_node  # noqa: E402
 
@@ -46,6 +48,11 @@ def parse(argv: list[str] | None = None) -> AgentNodeConfig:
     run_config = config_option(parser, args.config) if args.config else None
     if run_config is not None and run_config.run_id != args.run:
         parser.error(f"--run {args.run!r} but the configuration is of run {run_config.run_id!r}")
+    if run_config is not None:
+        try:  # a missing or changed plug-in stops the agent before it joins the bus
+            plugin_of(run_config, args.controller)
+        except AgentsError as exc:
+            parser.error(str(exc))
     return AgentNodeConfig(
         agent=args.id,
         run=args.run,

@@ -63,7 +63,7 @@ MAX_SECONDS = 1e6  # dt, cmd_timeout, step_timeout (a timeout must fit threading
 # (MAX_DISPLACEMENT) would have its first commands rejected and its rovers never move.
 MAX_COMMAND = MAX_DISPLACEMENT
 # The plug-in's record: its reference, file name and parameters
-CONTROLLER_SPEC_FIELDS = ("ref", "file", "sha256", "params")
+CONTROLLER_SPEC_FIELDS = ("file", "params", "ref", "sha256")
 SHA256_PATTERN = re.compile(r"[0-9a-f]{64}")
 MAX_REF = 256
 MAX_PARAMS = 64
@@ -266,6 +266,11 @@ class RunConfig:
                 raise bad("controller", f"params: {short_repr(key)} is no parameter name")
             if not (_is_finite(value) or (isinstance(value, str) and len(value) <= MAX_REF)):
                 raise bad("controller", f"params: {key} must be a finite number or text")
+        # in sorted order, as a configuration file has it: the same bytes on the wire and
+        # in the log whether the configuration came through a file or not
+        canonical = {name: spec[name] for name in sorted(spec)}
+        canonical["params"] = {key: params[key] for key in sorted(params)}
+        object.__setattr__(self, "controller", canonical)
 
     def _check_rovers(self, bad: Callable[[str, str], RunConfigError]) -> None:
         """Kinematic limits, sensor noise and range, real rovers."""

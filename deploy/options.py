@@ -515,16 +515,18 @@ def initial_option(parser: argparse.ArgumentParser, text: str) -> str | list:
     if text in INITIAL_LAYOUTS:
         return text
     path = Path(text)
+    suffix = path.suffix.lower()
+    if suffix not in (".json", ".csv"):
+        layouts = " or ".join(INITIAL_LAYOUTS)
+        fail(parser, f"--initial {text}: use {layouts}, or a .json or .csv file")
     try:
         body = path.read_text(encoding="utf-8")
-        if path.suffix.lower() == ".json":
+        if suffix == ".json":
             return json.loads(body)
-        if path.suffix.lower() == ".csv":
-            rows = [line.split(",") for line in body.splitlines() if line.strip()]
-            return [[float(v) for v in row] for row in rows]
+        rows = [line.split(",") for line in body.splitlines() if line.strip()]
+        return [[float(v) for v in row] for row in rows]
     except (OSError, ValueError, RecursionError) as exc:
         fail(parser, f"--initial {text}: cannot read it: {exc}")
-    fail(parser, f"--initial {text}: use {' or '.join(INITIAL_LAYOUTS)}, or a .json or .csv file")
 
 
 def controller_params(items: list[str]) -> dict[str, float | str]:
