@@ -164,6 +164,9 @@ def plugin_of(config: RunConfig, local: str | None = None) -> Plugin:
                 f"controller {local!r}: the run has no plug-in, it runs Method {config.method}"
             )
         return load_plugin(builtin_ref(config.method))
+    if local is not None and not _has_factory_name(local):
+        factory = split_ref(spec["ref"])[1]  # the recorded factory, in the local copy
+        local = local if factory == DEFAULT_FACTORY else f"{local}:{factory}"
     plugin = load_plugin(local or spec["ref"])
     if plugin.sha256 != spec["sha256"]:
         raise PluginError(
@@ -171,6 +174,30 @@ def plugin_of(config: RunConfig, local: str | None = None) -> Plugin:
             f"run's {spec['ref']!r} has {spec['sha256'][:12]}...: not the configured code"
         )
     return plugin
+
+
+def recorded_source(config: RunConfig) -> bytes | None:
+    """The source of ``config``'s plug-in, found from its ``ref`` without running it (a
+    module is located, not imported); None for a run of the paper's methods. PluginError
+    when it cannot be read or is not the recorded code (its sha256)."""
+    spec = config.controller
+    if spec is None:
+        return None
+    target, _ = split_ref(spec["ref"])
+    if target.endswith(".py"):
+        path = Path(target)
+    else:
+        try:
+            found = importlib.util.find_spec(target)
+        except (ImportError, ValueError) as exc:
+            raise PluginError(f"controller {spec['ref']!r}: cannot find {target}: {exc}") from None
+        if found is None or found.origin is None:
+            raise PluginError(f"controller {spec['ref']!r}: no module {target}")
+        path = Path(found.origin)
+    source = _read_source(path, spec["ref"])
+    if hashlib.sha256(source).hexdigest() != spec["sha256"]:
+        raise PluginError(f"controller {spec['ref']!r}: {path} is not the recorded code")
+    return source
 
 
 def controller_spec(plugin: Plugin, params: Mapping[str, float | str]) -> dict[str, Any]:

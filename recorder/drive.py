@@ -17,6 +17,7 @@ new node's) and the run metadata of the original log.
 from __future__ import annotations
 
 import argparse
+import hashlib
 import json
 import math
 import os
@@ -31,6 +32,9 @@ from pathlib import Path
 from typing import Any
 
 import zenoh
+from mcap.exceptions import McapError
+from mcap.records import Attachment, Chunk, Message
+from mcap.stream_reader import StreamReader
 
 from agents.runconfig import RunConfig
 from agents.window import StepWindow
@@ -143,6 +147,31 @@ class DriveConfig:
     changes: tuple[tuple[str, Any], ...]
     bus: BusConfig
     progress: bool = True
+    controller_source: bytes | None = None  # the recorded plug-in's, from the log
+
+
+def recorded_controller(path: str | Path, config: RunConfig) -> bytes | None:
+    """The source of the run's plug-in, from the log's attachment (written before the first
+    chunk); None for a run of the paper's methods. DriveError when the log has none or it
+    is not the recorded code (its sha256)."""
+    spec = config.controller
+    if spec is None:
+        return None
+    try:
+        with open(path, "rb") as f:
+            for record in StreamReader(f, skip_magic=False).records:
+                if isinstance(record, Attachment) and record.name == spec["file"]:
+                    if hashlib.sha256(record.data).hexdigest() != spec["sha256"]:
+                        break
+                    return record.data
+                if isinstance(record, Chunk | Message):
+                    break
+    except (OSError, McapError, ValueError) as exc:
+        raise DriveError(f"{path}: cannot read the plug-in's attachment: {exc}") from None
+    raise DriveError(
+        f"{path}: the run's plug-in {spec['file']} (sha256 {spec['sha256'][:12]}...) is not "
+        "attached to the log: its recorder could not find the source"
+    )
 
 
 def parse_drive(parser: argparse.ArgumentParser, args: argparse.Namespace) -> DriveConfig:
@@ -181,6 +210,10 @@ def parse_drive(parser: argparse.ArgumentParser, args: argparse.Namespace) -> Dr
         new_config = changed_config(reader_config, changes)
     except ValueError as exc:  # RunConfigError is one
         parser.error(str(exc))
+    try:
+        source = recorded_controller(args.log, new_config)
+    except DriveError as exc:
+        parser.error(str(exc))
     if not args.listen:
         args.listen = [f"tcp/127.0.0.1:{free_tcp_port()}"]  # a private bus: no live run hears it
     return DriveConfig(
@@ -192,6 +225,7 @@ def parse_drive(parser: argparse.ArgumentParser, args: argparse.Namespace) -> Dr
         changes=tuple(changes.items()),
         bus=bus_config(parser, args),
         progress=not args.quiet,
+        controller_source=source,
     )
 
 
@@ -248,12 +282,19 @@ class Nodes:
         connect = local_connect_endpoint(cfg.bus.listen[0])
         env = {**os.environ, "ZENOH_RUNTIME": SPOKE_RUNTIME}
         env.pop("SWARM_WORLD_SECRET", None)
+        plugin: list[str] = []
+        if cfg.controller_source is not None:  # the recorded plug-in, from the log alone
+            source = workdir / "controller" / cfg.new_config.controller["file"]
+            source.parent.mkdir()
+            source.write_bytes(cfg.controller_source)
+            plugin = ["--controller", str(source)]
         self.procs: dict[int, subprocess.Popen] = {}
         for i in cfg.agents:
             with open(workdir / f"agent-{i}.log", "wb") as output:
                 self.procs[i] = subprocess.Popen(
                     [sys.executable, "-m", "agents", "--id", str(i), "--run", cfg.config.run_id,
-                     "--config", str(config_file), "--connect", connect, "--wait", "30"],
+                     "--config", str(config_file), "--connect", connect, "--wait", "30",
+                     *plugin],
                     stdin=subprocess.DEVNULL, stdout=output, stderr=subprocess.STDOUT, env=env,
                     start_new_session=True,
                 )  # fmt: skip
@@ -392,7 +433,9 @@ def write_counterfactual(cfg: DriveConfig, log: list[LogMessage], answers: Answe
             t = reading_time.get((agent, k), 0)
             rows.append((t, order, replayed_topic(topic_of(run, agent)), payload))
     rows.sort(key=lambda r: (r[0], r[1]))  # stable: file order within a time and kind
-    with LogWriter(cfg.out, cfg.config, exclusive=True) as writer:
+    with LogWriter(
+        cfg.out, cfg.config, exclusive=True, controller_source=cfg.controller_source
+    ) as writer:
         writer.write(keys.world_run(run), 0, cfg.config.encode())
         writer.write(replayed_topic(keys.world_run(run)), 0, cfg.new_config.encode())
         for t, _, topic, payload in rows:

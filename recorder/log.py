@@ -23,6 +23,8 @@ from typing import IO, TYPE_CHECKING
 
 import numpy as np
 
+from agents.errors import AgentsError
+from agents.plugin import recorded_source
 from agents.runconfig import RunConfig, RunConfigError
 from bus import keys
 from bus.errors import BusError
@@ -40,6 +42,7 @@ else:
     Views = object
 
 LIBRARY = "cyclic-pursuit-emulator"
+CONTROLLER_MEDIA_TYPE = "text/x-python"  # the attachment of a plug-in's source
 
 
 def json_topic(topic: str) -> str:
@@ -58,11 +61,19 @@ class LogWriter:
     """Writes one run's MCAP log; use as a context manager (``finish`` on exit)."""
 
     def __init__(
-        self, path: str | Path, config: RunConfig, *, exclusive: bool = False, views: Views = None
+        self,
+        path: str | Path,
+        config: RunConfig,
+        *,
+        exclusive: bool = False,
+        views: Views = None,
+        controller_source: bytes | None = None,
     ) -> None:
         """Start the log at ``path``; ``exclusive``: refuse (FileExistsError) a file that exists.
         ``views`` (a ``recorder.foxglove.ViewBuilder`` or ``recorder.view.Tap``) makes the
-        viewing channels from every message written; None: the log has none."""
+        viewing channels from every message written; None: the log has none.
+        ``controller_source``: the plug-in's source if the caller has it (default: found
+        from the configuration)."""
         self.path = Path(path)
         self.path.parent.mkdir(parents=True, exist_ok=True)
         self._closed = True  # until the file is open: close() has nothing to finish
@@ -72,6 +83,7 @@ class LogWriter:
             self._writer.start(profile="", library=LIBRARY)
             config_json = json.dumps(config.to_wire(), sort_keys=True)
             self._writer.add_metadata("run", {"config": config_json})
+            self._attach_controller(config, controller_source)
             self._channels: dict[str, int] = {}
             self._sequence: dict[int, int] = {}
             self._views = views
@@ -81,6 +93,20 @@ class LogWriter:
             raise
         self.count = 0
         self._closed = False
+
+    def _attach_controller(self, config: RunConfig, source: bytes | None) -> None:
+        """A plug-in's source as the attachment named by its file (CONTROLLER_MEDIA_TYPE),
+        so that the log says which code made it and can run it again; where the source
+        cannot be found here (a recorder on another host), the configuration's sha256
+        alone names it, and the metadata ``controller`` says why it is missing."""
+        try:
+            source = source if source is not None else recorded_source(config)
+        except AgentsError as exc:
+            self._writer.add_metadata("controller", {"missing": str(exc)})
+            return
+        if source is not None:
+            name = config.controller["file"]
+            self._writer.add_attachment(0, 0, name, CONTROLLER_MEDIA_TYPE, source)
 
     def _channel(self, topic: str) -> int:
         channel = self._channels.get(topic)

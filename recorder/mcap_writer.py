@@ -9,7 +9,7 @@ the chunks, indexes, summary and footer are written with the mcap package's
 own record classes, in the reference's order and with its chunking rule and
 compression, so the output is byte for byte what the reference writes (a test
 compares them). Only what this project uses is here: zstd chunks, schemas,
-channels, messages, metadata.
+channels, messages, metadata, attachments.
 """
 
 from __future__ import annotations
@@ -22,6 +22,8 @@ import zstandard
 from mcap.data_stream import RecordBuilder
 from mcap.opcode import Opcode
 from mcap.records import (
+    Attachment,
+    AttachmentIndex,
     Channel,
     Chunk,
     ChunkIndex,
@@ -70,6 +72,7 @@ class FastWriter:
         self._channel_counts: dict[int, int] = {}
         self._metadata_count = 0
         self._chunk_count = 0
+        self._attachment_indexes: list[AttachmentIndex] = []
 
     def _flush_records(self) -> None:
         self._stream.write(self._records.end())
@@ -112,6 +115,29 @@ class FastWriter:
         Metadata(name=name, metadata=data).write(self._records)
         self._metadata_indexes.append(
             MetadataIndex(offset=offset, length=self._records.count, name=name)
+        )
+        self._flush_records()
+
+    def add_attachment(
+        self, create_time: int, log_time: int, name: str, media_type: str, data: bytes
+    ) -> None:
+        """An attachment (a file carried by the log), as the reference writes it."""
+        self._flush_records()
+        offset = self._stream.tell()
+        attachment = Attachment(
+            create_time=create_time, log_time=log_time, name=name, media_type=media_type, data=data
+        )
+        attachment.write(self._records)
+        self._attachment_indexes.append(
+            AttachmentIndex(
+                offset=offset,
+                length=self._records.count,
+                create_time=create_time,
+                log_time=log_time,
+                data_size=len(data),
+                name=name,
+                media_type=media_type,
+            )
         )
         self._flush_records()
 
@@ -224,7 +250,7 @@ class FastWriter:
             )
 
         statistics = Statistics(
-            attachment_count=0,
+            attachment_count=len(self._attachment_indexes),
             channel_count=len(self._channels),
             channel_message_counts=self._channel_counts,
             chunk_count=self._chunk_count,
@@ -238,7 +264,7 @@ class FastWriter:
         group(Opcode.CHANNEL, self._channels.values())
         group(Opcode.STATISTICS, [statistics])
         group(Opcode.CHUNK_INDEX, self._chunk_indexes)
-        group(Opcode.ATTACHMENT_INDEX, [])
+        group(Opcode.ATTACHMENT_INDEX, self._attachment_indexes)
         group(Opcode.METADATA_INDEX, self._metadata_indexes)
         summary_offset_start = summary_start + summary.count
         for offset in offsets:

@@ -178,7 +178,9 @@ def missing_summary_fields(text: str) -> list[str]:
     part = section(text, "The run summary")
     rows, spans = table_rows(part), code_spans(part)
     limited = RunConfig(max_range=1.0)  # the engine adds `sensors` when readings can be lost
-    names = [*StepEngine(limited).summary("complete", 0, None), *NODE_SUMMARY_FIELDS]
+    engine = StepEngine(limited)
+    engine.controller_error(0, "step 0: ValueError")  # and `controller_errors` after one
+    names = [*engine.summary("complete", 0, None), *NODE_SUMMARY_FIELDS]
     problems = [f"summary.{n}" for n in names if n not in rows]
     problems += [f"summary.{n} (not in the summary)" for n in rows if n not in names]
     nested = [

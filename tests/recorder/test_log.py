@@ -18,6 +18,7 @@ from recorder.mcap_writer import FastWriter
 def fill(writer):
     writer.start(profile="", library="test")
     writer.add_metadata("run", {"config": "{}"})
+    writer.add_attachment(0, 0, "law.py", "text/x-python", b"def make_controller(c): ...\n")
     schema = writer.register_schema("s", "jsonschema", b"{}")
     channels = [
         writer.register_channel(f"t/{i}", message_encoding="msgpack", schema_id=0) for i in range(4)

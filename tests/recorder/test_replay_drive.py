@@ -11,12 +11,13 @@ from pathlib import Path
 import pytest
 from conftest import DEADLINE, wait_for
 
+from agents.plugin import controller_spec, load_plugin
 from agents.runconfig import RunConfig
 from bus import keys
 from bus.links import LinkTable
 from bus.messages import Command, Sensor, Telemetry
 from deploy.inproc import run_inproc
-from recorder.drive import REPLAYED, distances, parse_set
+from recorder.drive import REPLAYED, distances, parse_set, recorded_controller
 from recorder.log import LogReader, read_log
 
 pytestmark = pytest.mark.processes
@@ -222,3 +223,18 @@ def test_ctrl_c_is_a_clean_stop_that_keeps_what_was_answered(tmp_path):
     assert 0 < len(answered) < 20000  # stopped part way, with what was answered
     recorded = by_step(new, keys.cmd("long", 0), Command)
     assert all(recorded[Command.decode(m.data).k] == m.data for m in answered)
+
+
+def test_a_plugin_run_replays_exactly_from_the_log_alone(tmp_path):
+    """The plug-in's source is attached to the log: a drive runs it with the file gone."""
+    law = tmp_path / "law.py"
+    law.write_bytes((ROOT / "agents" / "examples" / "constant_bearing.py").read_bytes())
+    spec = controller_spec(load_plugin(str(law)), {"speed": 0.4})
+    log = make_log(tmp_path, "plug", controller=spec, initial="random")
+    law.unlink()
+    proc = drive(log, tmp_path / "cf.mcap", "--drive-agent", "all")
+    assert proc.returncode == 0, proc.stderr
+    assert_replayed_exactly(log, tmp_path / "cf.mcap", range(3))
+    assert "all 450 new commands equal the recorded ones" in proc.stdout
+    source = (ROOT / "agents" / "examples" / "constant_bearing.py").read_bytes()
+    assert recorded_controller(tmp_path / "cf.mcap", read_log(log).config) == source
