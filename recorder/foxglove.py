@@ -85,6 +85,8 @@ WARNING_EVENTS = frozenset(
      "recorder-drops", "controller-error"}
 )  # fmt: skip
 
+PAPER_METRICS = ("achievement", "beta")  # Method 2's fields that /metrics averages
+STATE_METRICS = frozenset({"k", "tau", "alive", "pred_mean", "pred_max"})  # not a plug-in's
 METRICS_SCHEMA = {
     "title": "swarm.Metrics",
     "description": "per step: rovers alive, distance to the predecessor, Method 2's means",
@@ -214,8 +216,11 @@ class ReferenceViewBuilder:
         self.fit_text = "initial frame"  # what the shape's line shows
         self.pending: dict | None = None  # the metrics of the latest state's step
         self.pending_time = 0
-        self.achievement: dict[int, float] = {}
-        self.beta: dict[int, float] = {}
+        # the telemetry fields averaged over the agents into /metrics: those the paper's
+        # methods name (the mean of an angle such as c means nothing), or every number
+        # a plug-in reports (None)
+        self.metric_fields = PAPER_METRICS if config.controller is None else None
+        self.means: dict[str, dict[int, float]] = {}  # field: agent: value, this step
 
     # --- in ------------------------------------------------------------------------------
 
@@ -255,12 +260,13 @@ class ReferenceViewBuilder:
                 taus = self.fit_tau[k] = np.full(self.n, np.nan)
             taus[agent] = tau
         if self.pending is not None and k == self.pending["k"]:
-            achievement = _finite_float(data.get("achievement"))
-            if achievement is not None:
-                self.achievement[agent] = achievement
-            beta = _finite_float(data.get("beta"))
-            if beta is not None:
-                self.beta[agent] = beta
+            names = self.metric_fields
+            if names is None:  # a plug-in's: its numbers but the state's own metrics
+                names = [n for n in data if type(n) is str and n not in STATE_METRICS]
+            for name in names:
+                value = _finite_float(data.get(name))
+                if value is not None:
+                    self.means.setdefault(name, {})[agent] = value
 
     def _state(self, log_time: int, payload: bytes) -> list[ViewMessage]:
         data = unpack(payload)  # checked by the recorder already: only what is used here
@@ -295,7 +301,7 @@ class ReferenceViewBuilder:
             metrics["pred_mean"] = float(gaps.mean())
             metrics["pred_max"] = float(gaps.max())
         self.pending, self.pending_time = metrics, log_time
-        self.achievement, self.beta = {}, {}
+        self.means = {}
         self.last_k = k
         return out
 
@@ -421,10 +427,8 @@ class ReferenceViewBuilder:
         metrics = self.pending
         if metrics is None:
             return
-        if self.achievement:
-            metrics["achievement"] = sum(self.achievement.values()) / len(self.achievement)
-        if self.beta:
-            metrics["beta"] = sum(self.beta.values()) / len(self.beta)
+        for name, values in self.means.items():
+            metrics[name] = sum(values.values()) / len(values)
         data = _JSON_SORTED(metrics).encode()
         out.append(ViewMessage(METRICS_TOPIC, METRICS_VIEW_SCHEMA, self.pending_time, data))
         self.pending = None

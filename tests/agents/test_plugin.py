@@ -165,3 +165,18 @@ def test_a_faulty_plugin_is_reported_its_rover_stops_and_the_summary_names_it(
         assert stopped_after(log, i, k)
     run_summary = json.loads([e for e in events if e.kind == "run-summary"][0].detail)
     assert run_summary["controller_errors"] == errors
+
+
+def test_what_a_plugin_reports_shows_in_the_metrics_channel(tmp_path):
+    from recorder.foxglove import METRICS_TOPIC
+    from recorder.log import LogReader
+
+    config = config_of("agents.examples.rotated_pursuit", n=4, steps=30, gain=0.1)
+    run_inproc(config, tmp_path / "a.mcap")
+    metrics = [json.loads(m.data) for m in LogReader(tmp_path / "a.mcap").messages()
+               if m.topic == METRICS_TOPIC]  # fmt: skip
+    log = read_log(tmp_path / "a.mcap")
+    gaps = [[t.get("gap") for t in log.telemetry(i)] for i in range(4)]
+    assert len(metrics) == 31 and "achievement" not in metrics[0]
+    for m in metrics[:30]:
+        assert m["gap"] == pytest.approx(sum(g[m["k"]] for g in gaps) / 4)
