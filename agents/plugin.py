@@ -40,7 +40,14 @@ from agents.phase import phase
 from agents.runconfig import RunConfig
 from agents.shapes import shape_from_spec
 from bus.errors import MessageError
-from bus.messages import Command, Sensor, Telemetry, check_telemetry
+from bus.messages import (
+    MAX_TELEMETRY_FIELDS,
+    MAX_TELEMETRY_NAME,
+    Command,
+    Sensor,
+    Telemetry,
+    check_telemetry,
+)
 
 DEFAULT_FACTORY = "make_controller"
 BUILTIN_MODULE = "agents.controllers"
@@ -263,6 +270,7 @@ class PluginController:
     step_timeout: float | None = None
     clock: Callable[[], float] = time.monotonic
     failure: str | None = field(default=None, init=False)
+    _names: list = field(default_factory=lambda: [frozenset()], init=False, repr=False)
 
     @classmethod
     def build(
@@ -303,13 +311,46 @@ class PluginController:
                         f"of {self.step_timeout:g} s"
                     )
                 else:
+                    result = _usual_result(out, self._names)
                     try:
-                        v, fields = _result(out)
+                        v, fields = result if result is not None else _result(out)
                     except ValueError as exc:
                         self.failure = f"step {k}: {exc}"
                     else:
                         return Command(k, v), Telemetry(k, tau, fields)
         return Command(k, (0.0, 0.0)), Telemetry(k, tau)
+
+
+_RESERVED = frozenset({"k", "tau"})
+
+
+def _usual_result(out: Any, known: list) -> tuple[tuple[float, float], dict] | None:
+    """``_result`` of the usual return, fast: ((vx, vy), {name: None, bool or float}) of
+    finite floats, or (vx, vy) alone; None for anything else (``_result`` decides).
+    ``known`` holds the last names found valid (a step reports the same names each time)."""
+    if type(out) is not tuple or len(out) != 2:
+        return None
+    v, fields = out
+    if type(v) is float:  # the displacement alone
+        v, fields = out, {}
+    elif type(v) is not tuple or len(v) != 2 or type(fields) is not dict:
+        return None
+    x, y = v
+    if not (type(x) is float and type(y) is float and x - x == 0.0 and y - y == 0.0):
+        return None
+    for value in fields.values():
+        if value is not None and type(value) is not bool:
+            if type(value) is not float or value - value != 0.0:
+                return None
+    names = fields.keys()
+    if names != known[0]:
+        if len(fields) > MAX_TELEMETRY_FIELDS or not all(
+            type(n) is str and 0 < len(n) <= MAX_TELEMETRY_NAME and n not in _RESERVED
+            for n in names
+        ):
+            return None
+        known[0] = set(names)
+    return v, dict(fields)
 
 
 def _result(out: Any) -> tuple[tuple[float, float], dict]:

@@ -8,11 +8,15 @@ import math
 from pathlib import Path
 
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from agents.errors import AgentsError
 from agents.plugin import (
     PluginController,
     PluginError,
+    _result,
+    _usual_result,
     builtin_ref,
     controller_spec,
     create_controller,
@@ -180,3 +184,40 @@ def test_what_a_plugin_reports_shows_in_the_metrics_channel(tmp_path):
     assert len(metrics) == 31 and "achievement" not in metrics[0]
     for m in metrics[:30]:
         assert m["gap"] == pytest.approx(sum(g[m["k"]] for g in gaps) / 4)
+
+
+values = st.none() | st.booleans() | st.floats() | st.integers() | st.text(max_size=3)
+names = st.sampled_from(["k", "tau", "", "gap", "x" * 65, "c"]) | st.text(max_size=4)
+returns = st.one_of(
+    st.tuples(st.floats(), st.floats()),
+    st.tuples(st.tuples(st.floats(), st.floats()), st.dictionaries(names, values, max_size=4)),
+    st.tuples(st.tuples(st.floats(), st.integers()), st.dictionaries(names, values, max_size=2)),
+    st.lists(st.floats(), max_size=3),
+    st.tuples(st.floats(), st.floats(), st.floats()),
+    values,
+)
+
+
+@settings(max_examples=400, deadline=None)
+@given(returns)
+def test_the_fast_reading_of_a_return_is_the_reference_s(out):
+    """_usual_result (the fast path) agrees with _result wherever it decides; it decides
+    for the usual returns: finite float pairs with None, bool or finite float fields."""
+    try:
+        reference = _result(out)
+    except ValueError:
+        reference = None
+    fast = _usual_result(out, [frozenset()])
+    if fast is not None:
+        assert fast == reference
+    usual = (
+        isinstance(out, tuple)
+        and len(out) == 2
+        and isinstance(out[0], tuple)
+        and all(type(x) is float and math.isfinite(x) for x in out[0])
+        and isinstance(out[1], dict)
+        and all(v is None or type(v) is bool or (type(v) is float and math.isfinite(v))
+                for v in out[1].values())  # fmt: skip
+    )
+    if usual and reference is not None:
+        assert fast is not None

@@ -1,0 +1,125 @@
+"""The cost of the plug-in path: agent-steps per second in process at N = 30, through
+``agents.plugin.PluginController`` (what every run uses) against a direct call of the
+same pure controller that makes the command and telemetry records itself (what the
+runner did before controllers were plug-ins), measured in one run.
+
+    python benchmarks/bench_plugin.py [--steps 2000] [--repeat 5]
+
+Prints, for Method 1 and Method 2: the controllers alone over the same recorded
+readings (best of --repeat), and whole ``run_inproc`` runs (log and viewing channels
+written) with each path. The plug-in path adds its checks of what a step returns (a
+finite pair, a valid telemetry map) and the step's clock.
+"""
+
+from __future__ import annotations
+
+import argparse
+import tempfile
+import time
+from pathlib import Path
+from unittest import mock
+
+from results import record
+
+from agents.context import Context
+from agents.phase import phase
+from agents.plugin import context_of, create_controller, plugin_of
+from agents.runconfig import RunConfig
+from bus.messages import Command, Telemetry
+from deploy import inproc
+from world.engine import StepEngine
+
+N = 30
+
+
+class DirectCall:
+    """A pure controller called as the runner called it before plug-ins: its output made
+    into the Command and Telemetry records, nothing checked."""
+
+    failure = None
+
+    def __init__(self, step, context: Context) -> None:
+        self.step = step
+        self.eta = context.eta
+
+    def __call__(self, reading):
+        v, fields = self.step(reading)
+        return Command(reading.k, v), Telemetry(
+            reading.k, phase(reading.phase0, reading.k, self.eta), fields
+        )
+
+
+def direct(config: RunConfig, index: int, **_: object) -> DirectCall:
+    context = context_of(config, index)
+    return DirectCall(plugin_of(config).factory(context), context)
+
+
+def recorded_readings(config: RunConfig) -> list:
+    """Every reading of a run of ``config`` (the plug-in path's), step by step."""
+    engine = StepEngine(config)
+    controllers = [create_controller(config, i) for i in range(config.n_agents)]
+    steps = []
+    for k in range(config.steps):
+        engine.state(k)
+        readings = engine.readings(k)
+        for i, reading in readings:
+            engine.command(i, controllers[i](reading)[0], k)
+        engine.advance(k)
+        steps.append(readings)
+    return steps
+
+
+def controllers_only(config: RunConfig, make, steps: list, repeat: int) -> float:
+    """Agent-steps per second of the controllers alone (best of ``repeat``)."""
+    best = float("inf")
+    count = sum(len(r) for r in steps)
+    for _ in range(repeat):
+        controllers = [make(config, i) for i in range(config.n_agents)]
+        start = time.perf_counter()
+        for readings in steps:
+            for i, reading in readings:
+                controllers[i](reading)
+        best = min(best, time.perf_counter() - start)
+    return count / best
+
+
+def whole_run(config: RunConfig, make, out: Path, repeat: int) -> float:
+    """Agent-steps per second of run_inproc with controllers made by ``make`` (best of)."""
+    best = 0.0
+    for _ in range(repeat):
+        with mock.patch.object(inproc, "create_controller", make):
+            s = inproc.run_inproc(config, out)
+        best = max(best, s.agent_steps / s.times.total)
+    return best
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--steps", type=int, default=2000, help="steps of each run (default 2000)")
+    parser.add_argument("--repeat", type=int, default=5, help="runs of each path (default 5)")
+    args = parser.parse_args(argv)
+    print(f"N = {N}, {args.steps} steps, best of {args.repeat}; agent-steps/s")
+    print(f"{'method':>6} {'part':>12} {'direct':>10} {'plug-in':>10} {'plug-in/direct':>15}")
+    with tempfile.TemporaryDirectory() as tmp:
+        out = Path(tmp) / "bench.mcap"
+        for method in (1, 2):
+            config = RunConfig(run_id="bench", n_agents=N, method=method, steps=args.steps)
+            steps = recorded_readings(config)
+            for part in ("controllers", "run_inproc"):
+                rates = []
+                for make in (direct, create_controller):  # the same runs, one after the other
+                    if part == "controllers":
+                        rates.append(controllers_only(config, make, steps, args.repeat))
+                    else:
+                        rates.append(whole_run(config, make, out, args.repeat))
+                plain, plugin = rates
+                ratio = plugin / plain
+                print(f"{method:>6} {part:>12} {plain:>10,.0f} {plugin:>10,.0f} {ratio:>15.2f}")
+                name = f"plug-in path, {part}, N = 30, method {method}"
+                record(name, plugin, "agent-steps/s", baseline="direct call",
+                       baseline_value=plain, lower_is_better=False)  # fmt: skip
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
