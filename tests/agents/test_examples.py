@@ -53,3 +53,25 @@ def test_constant_bearing_settles_on_its_equilibrium_circle(tmp_path, n, seed):
     radius, spread, gap_spread, ratio = polygon(pos[-1])
     assert radius == pytest.approx(equilibrium_radius(0.5, 0.05), rel=1e-2)
     assert spread < 1e-3 and gap_spread < 1e-3 and ratio == pytest.approx(1.0, abs=1e-3)
+
+
+def test_the_first_plugin_of_the_guide_runs(tmp_path):
+    """docs/controllers.md's first example, as a file, through run_swarm's options."""
+    import re
+    from pathlib import Path
+
+    from deploy.run_swarm import main as run_swarm_main
+
+    guide = (Path(__file__).resolve().parents[2] / "docs" / "controllers.md").read_text()
+    code = re.search(r"```python\n(.*?)```", guide, re.S).group(1)
+    assert "def make_controller(context)" in code
+    (tmp_path / "my_law.py").write_text(code)
+    out = tmp_path / "a.mcap"
+    status = run_swarm_main(
+        ["--inproc", "--agents", "6", "--initial", "random", "--controller",
+         str(tmp_path / "my_law.py"), "--controller-param", "gain=0.1", "--steps", "300",
+         "--no-progress", "--no-eval", "--out", str(out)]
+    )  # fmt: skip
+    assert status == 0
+    gaps = [t.get("gap") for t in read_log(out).telemetry(0)]
+    assert len(gaps) == 300 and all(g > 0 for g in gaps)
