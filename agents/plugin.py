@@ -106,8 +106,8 @@ def load_plugin(ref: str) -> Plugin:
     an import that raised, no such factory)."""
     target, name = split_ref(ref)
     if target.endswith(".py"):
-        path = Path(target)
-        module, file = _load_file(path, ref), path
+        file = Path(target)
+        module, source = _load_file(file, ref)
     else:
         try:
             module = importlib.import_module(target)
@@ -118,10 +118,10 @@ def load_plugin(ref: str) -> Plugin:
         if getattr(module, "__file__", None) is None:
             raise PluginError(f"controller {ref!r}: {target} is not a module of one file")
         file = Path(module.__file__)
+        source = _read_source(file, ref)
     factory = getattr(module, name, None)
     if not callable(factory):
         raise PluginError(f"controller {ref!r}: {file.name} defines no function {name}")
-    source = _read_source(file, ref)
     return Plugin(ref, factory, file.name, source, hashlib.sha256(source).hexdigest())
 
 
@@ -135,26 +135,28 @@ def _read_source(path: Path, ref: str) -> bytes:
     return source
 
 
-def _load_file(path: Path, ref: str) -> ModuleType:
-    """The module of a plug-in file, imported under a name of its own (its digest), so
-    that two files of one name do not clash."""
+def _load_file(path: Path, ref: str) -> tuple[ModuleType, bytes]:
+    """The module of a plug-in file and its source: the very bytes hashed are the code
+    run. It is imported under a name of its own (its digest), so that two files of one
+    name do not clash and a file loaded twice runs once."""
     source = _read_source(path, ref)
     name = f"_controller_{hashlib.sha256(source).hexdigest()[:16]}"
     loaded = sys.modules.get(name)
     if loaded is not None:
-        return loaded
-    spec = importlib.util.spec_from_file_location(name, path)
-    if spec is None or spec.loader is None:
-        raise PluginError(f"controller {ref!r}: {path} is not a Python file")
-    module = importlib.util.module_from_spec(spec)
+        return loaded, source
+    module = ModuleType(name)
+    module.__file__ = str(path)
     try:
-        spec.loader.exec_module(module)
+        code = compile(source, str(path), "exec")
+        sys.modules[name] = module  # as an import does: the module may look itself up
+        exec(code, module.__dict__)  # noqa: S102 (running the plug-in is the point)
     except SyntaxError as exc:
+        sys.modules.pop(name, None)
         raise PluginError(f"controller {ref!r}: {path}:{exc.lineno}: {exc.msg}") from None
     except Exception as exc:  # noqa: BLE001 (a plug-in's import may raise anything)
+        sys.modules.pop(name, None)
         raise PluginError(f"controller {ref!r}: importing it raised {one_line(exc)}") from None
-    sys.modules[name] = module
-    return module
+    return module, source
 
 
 def plugin_of(config: RunConfig, local: str | None = None) -> Plugin:

@@ -82,3 +82,13 @@ def test_python_m_agents_refuses_a_local_plugin_that_is_not_the_configured_one(t
     )  # fmt: skip
     assert result.returncode == 2
     assert "not the configured code" in result.stderr
+
+
+def test_a_plugin_runs_on_the_realtime_clock(tmp_path):
+    config = config_of("agents.examples.rotated_pursuit", clock="realtime").replace(steps=40)
+    result = run_swarm(config, tmp_path / "rt.mcap", SwarmOptions(progress=False))
+    assert result.world_status == 0 and set(result.statuses.values()) == {0}, result.notes
+    assert "controller_errors" not in result.summary and result.summary["moved"]
+    log = read_log(tmp_path / "rt.mcap")
+    assert all(len(log.telemetry(i)) > 20 for i in range(4))
+    assert {t.get("gap") is not None for t in log.telemetry(0)} == {True}
