@@ -167,8 +167,6 @@ class Method2Controller:
         return (ux, uy), telemetry
 
 
-Controller = Method1Controller | Method2Controller
-
 
 def _no_params(context: Context, name: str) -> None:
     if context.params:

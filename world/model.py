@@ -50,11 +50,12 @@ def draw_frames(n_agents: int, seed: int, frame_spread: float = math.pi) -> np.n
 
 
 def random_positions(n_agents: int, seed: int, radius: float) -> np.ndarray:
-    """N positions uniform in the disc of ``radius``, drawn from the run seed."""
+    """N positions uniform in the disc of ``radius``, drawn from the run seed (scalar
+    math: numpy's vectorised sin and cos may differ in the last bit between CPUs)."""
     rng = np.random.default_rng([seed, INITIAL_STREAM])
-    r = radius * np.sqrt(rng.uniform(0.0, 1.0, n_agents))
-    a = rng.uniform(0.0, 2.0 * np.pi, n_agents)
-    return np.stack([r * np.cos(a), r * np.sin(a)], axis=1)
+    u, a = rng.uniform(0.0, 1.0, n_agents), rng.uniform(0.0, 2.0 * math.pi, n_agents)
+    r = [radius * math.sqrt(x) for x in u.tolist()]
+    return np.array([[ri * math.cos(ai), ri * math.sin(ai)] for ri, ai in zip(r, a.tolist())])
 
 
 def start_poses(config: RunConfig) -> tuple[np.ndarray, np.ndarray]:
