@@ -216,8 +216,10 @@ def test_the_fast_reading_of_a_return_is_the_reference_s(out):
         and isinstance(out[0], tuple)
         and all(type(x) is float and math.isfinite(x) for x in out[0])
         and isinstance(out[1], dict)
-        and all(v is None or type(v) is bool or (type(v) is float and math.isfinite(v))
-                for v in out[1].values())  # fmt: skip
+        and all(
+            v is None or type(v) is bool or (type(v) is float and math.isfinite(v))
+            for v in out[1].values()
+        )  # fmt: skip
     )
     if usual and reference is not None:
         assert fast is not None
