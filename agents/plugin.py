@@ -274,6 +274,9 @@ class PluginController:
     failure: str | None = field(default=None, init=False)
     _names: list = field(default_factory=lambda: [frozenset()], init=False, repr=False)
 
+    def __post_init__(self) -> None:
+        self._timeout = math.inf if self.step_timeout is None else self.step_timeout
+
     @classmethod
     def build(
         cls, plugin: Plugin, context: Context, *, step_timeout: float | None = None
@@ -298,7 +301,8 @@ class PluginController:
         k = reading.k
         tau = phase(reading.phase0, k, self.eta)
         if self.failure is None:
-            start = self.clock()
+            clock = self.clock
+            start = clock()
             try:
                 out = self.step(reading)
             except ObservationError:
@@ -306,8 +310,8 @@ class PluginController:
             except Exception as exc:  # noqa: BLE001 (a plug-in's step may raise anything)
                 self.failure = f"step {k}: {one_line(exc)}"
             else:
-                took = self.clock() - start
-                if self.step_timeout is not None and took > self.step_timeout:
+                took = clock() - start
+                if took > self._timeout:
                     self.failure = (
                         f"step {k}: took {took:.3g} s, beyond the step timeout "
                         f"of {self.step_timeout:g} s"
@@ -352,7 +356,7 @@ def _usual_result(out: Any, known: list) -> tuple[tuple[float, float], dict] | N
         ):
             return None
         known[0] = set(names)
-    return v, dict(fields)
+    return v, fields  # not copied: the runners encode it before the step is called again
 
 
 def _result(out: Any) -> tuple[tuple[float, float], dict]:
