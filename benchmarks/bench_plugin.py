@@ -16,6 +16,7 @@ from __future__ import annotations
 import argparse
 import tempfile
 import time
+from functools import partial
 from pathlib import Path
 from unittest import mock
 
@@ -69,28 +70,31 @@ def recorded_readings(config: RunConfig) -> list:
     return steps
 
 
-def controllers_only(config: RunConfig, make, steps: list, repeat: int) -> float:
-    """Agent-steps per second of the controllers alone (best of ``repeat``)."""
-    best = float("inf")
-    count = sum(len(r) for r in steps)
-    for _ in range(repeat):
-        controllers = [make(config, i) for i in range(config.n_agents)]
-        start = time.perf_counter()
-        for readings in steps:
-            for i, reading in readings:
-                controllers[i](reading)
-        best = min(best, time.perf_counter() - start)
-    return count / best
+def controllers_only(config: RunConfig, make, steps: list) -> float:
+    """Agent-steps per second of the controllers alone over the recorded readings."""
+    controllers = [make(config, i) for i in range(config.n_agents)]
+    start = time.perf_counter()
+    for readings in steps:
+        for i, reading in readings:
+            controllers[i](reading)
+    return sum(len(r) for r in steps) / (time.perf_counter() - start)
 
 
-def whole_run(config: RunConfig, make, out: Path, repeat: int) -> float:
-    """Agent-steps per second of run_inproc with controllers made by ``make`` (best of)."""
-    best = 0.0
+def whole_run(config: RunConfig, make, out: Path) -> float:
+    """Agent-steps per second of run_inproc with controllers made by ``make``."""
+    with mock.patch.object(inproc, "create_controller", make):
+        s = inproc.run_inproc(config, out)
+    return s.agent_steps / s.times.total
+
+
+def best_of(measure, repeat: int) -> tuple[float, float]:
+    """The best rate of each path, the two measured in turn (a load that comes and goes
+    then falls on both)."""
+    best = {direct: 0.0, create_controller: 0.0}
     for _ in range(repeat):
-        with mock.patch.object(inproc, "create_controller", make):
-            s = inproc.run_inproc(config, out)
-        best = max(best, s.agent_steps / s.times.total)
-    return best
+        for make in best:
+            best[make] = max(best[make], measure(make))
+    return best[direct], best[create_controller]
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -105,14 +109,11 @@ def main(argv: list[str] | None = None) -> int:
         for method in (1, 2):
             config = RunConfig(run_id="bench", n_agents=N, method=method, steps=args.steps)
             steps = recorded_readings(config)
-            for part in ("controllers", "run_inproc"):
-                rates = []
-                for make in (direct, create_controller):  # the same runs, one after the other
-                    if part == "controllers":
-                        rates.append(controllers_only(config, make, steps, args.repeat))
-                    else:
-                        rates.append(whole_run(config, make, out, args.repeat))
-                plain, plugin = rates
+            for part, measure in (
+                ("controllers", partial(controllers_only, config, steps=steps)),
+                ("run_inproc", partial(whole_run, config, out=out)),
+            ):
+                plain, plugin = best_of(measure, args.repeat)
                 ratio = plugin / plain
                 print(f"{method:>6} {part:>12} {plain:>10,.0f} {plugin:>10,.0f} {ratio:>15.2f}")
                 name = f"plug-in path, {part}, N = 30, method {method}"
