@@ -496,7 +496,8 @@ def run_config(
         elif params:
             raise PluginError("--controller-param needs --controller")
     except PluginError as exc:
-        fail(parser, f"--controller: {exc}")
+        text = str(exc)
+        fail(parser, text if text.startswith("--") else f"--controller: {text}")
     fields["initial"] = initial_option(parser, args.initial)
     try:
         config = RunConfig(**{**fields, "max_step": args.max_step, **extra})
