@@ -250,7 +250,10 @@ def create_controller(
 
 def one_line(exc: BaseException) -> str:
     """``Type: message`` of an exception, its first line, at most 200 characters."""
-    text = str(exc).strip().splitlines()
+    try:
+        text = str(exc).strip().splitlines()
+    except Exception:  # noqa: BLE001 (an exception whose message itself raises)
+        text = []
     line = f"{type(exc).__name__}: {text[0]}" if text else type(exc).__name__
     return line if len(line) <= 200 else line[:197] + "..."
 
@@ -322,6 +325,8 @@ class PluginController:
                         v, fields = result if result is not None else _result(out)
                     except ValueError as exc:
                         self.failure = f"step {k}: {exc}"
+                    except Exception as exc:  # noqa: BLE001 (e.g. a mapping that raises)
+                        self.failure = f"step {k}: its return cannot be read: {one_line(exc)}"
                     else:
                         return Command(k, v), Telemetry(k, tau, fields)
         return Command(k, (0.0, 0.0)), Telemetry(k, tau)
@@ -386,5 +391,8 @@ def _result(out: Any) -> tuple[tuple[float, float], dict]:
 
 
 def _show(value: Any) -> str:
-    text = repr(value)
+    try:
+        text = repr(value)
+    except Exception:  # noqa: BLE001 (a plug-in's object whose repr raises)
+        text = f"a {type(value).__name__}"
     return text if len(text) <= 60 else text[:57] + "..."

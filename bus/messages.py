@@ -71,7 +71,10 @@ def _int(data: dict, name: str, minimum: int = 0) -> int:
 def _number(value: Any, name: str) -> float:
     if isinstance(value, bool) or not isinstance(value, (int, float)):
         raise MessageError("wrong-type", f"{name!r} must be a number, got {_show(value)}")
-    value = float(value)
+    try:
+        value = float(value)
+    except OverflowError:  # an int beyond the float range (a plug-in's; msgpack's fit)
+        value = math.inf
     if not math.isfinite(value):
         raise MessageError("non-finite", f"{name!r} is {value}")
     return value

@@ -121,6 +121,7 @@ def test_a_step_may_return_the_displacement_alone_or_with_telemetry():
         (((1.0, 0.0), {"k": 1}), "the message's own"),
         (((1.0, 0.0), {"x": math.inf}), "non-finite"),
         (((1.0, 0.0), {"x": [1]}), "must be a number"),
+        (((1.0, 0.0), {"x": 10**400}), "non-finite"),
     ],
 )
 def test_a_bad_return_stops_the_rover_and_names_the_problem(out, message):
