@@ -38,7 +38,7 @@ from agents.controllers import agent_rng
 from agents.errors import AgentsError, ObservationError
 from agents.phase import phase
 from agents.runconfig import RunConfig
-from agents.shapes import shape_from_spec
+from agents.shapes import Shape, shape_from_spec
 from bus.errors import MessageError
 from bus.messages import (
     MAX_TELEMETRY_FIELDS,
@@ -219,8 +219,9 @@ def controller_spec(plugin: Plugin, params: Mapping[str, float | str]) -> dict[s
     }
 
 
-def context_of(config: RunConfig, index: int) -> Context:
-    """Agent ``index``'s Context in a run of ``config``."""
+def context_of(config: RunConfig, index: int, shape: Shape | None = None) -> Context:
+    """Agent ``index``'s Context in a run of ``config`` (``shape``: the run's, if made
+    already: the agents of one process share it)."""
     params = {} if config.controller is None else dict(config.controller["params"])
     return Context(
         index=index,
@@ -229,7 +230,7 @@ def context_of(config: RunConfig, index: int) -> Context:
         alpha=config.alpha,
         seed=config.seed,
         rng=agent_rng(config.seed, index),
-        shape=shape_from_spec(config.shape),
+        shape=shape if shape is not None else shape_from_spec(config.shape),
         params=params,
         config=config,
     )
@@ -241,11 +242,13 @@ def create_controller(
     *,
     plugin: Plugin | None = None,
     step_timeout: float | None = None,
+    shape: Shape | None = None,
 ) -> PluginController:
     """Agent ``index``'s controller in a run of ``config``: ``plugin`` (default: the one
     ``config`` runs, ``plugin_of(config)``) built with the agent's Context."""
     plugin = plugin or plugin_of(config)
-    return PluginController.build(plugin, context_of(config, index), step_timeout=step_timeout)
+    context = context_of(config, index, shape)
+    return PluginController.build(plugin, context, step_timeout=step_timeout)
 
 
 def one_line(exc: BaseException) -> str:

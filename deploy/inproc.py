@@ -24,6 +24,7 @@ from tqdm import tqdm
 
 from agents.plugin import create_controller, plugin_of
 from agents.runconfig import RunConfig
+from agents.shapes import shape_from_spec
 from bus import keys
 from bus.messages import Event
 from recorder.foxglove import ViewBuilder
@@ -98,9 +99,9 @@ def run_inproc(
     """
     start = time.perf_counter()
     clock = time.perf_counter
-    plugin = plugin_of(config)
+    plugin, shape = plugin_of(config), shape_from_spec(config.shape)
     controllers = [
-        create_controller(config, i, plugin=plugin, step_timeout=config.step_timeout)
+        create_controller(config, i, plugin=plugin, step_timeout=config.step_timeout, shape=shape)
         for i in range(config.n_agents)
     ]
     engine = StepEngine(config, model)
