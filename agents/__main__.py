@@ -9,7 +9,9 @@ import argparse  # noqa: E402
 import sys  # noqa: E402
 
 from agents.cli import config_option  # noqa: E402
+from agents.errors import AgentsError  # noqa: E402
 from agents.node import AgentNodeConfig, main  # noqa: E402
+from agents.plugin import plugin_of  # noqa: E402
 from bus.cli import add_bus_options, bus_config  # noqa: E402
 from bus.shell import run_node  # noqa: E402
 
@@ -23,6 +25,13 @@ def parse(argv: list[str] | None = None) -> AgentNodeConfig:
         default=None,
         metavar="FILE",
         help="the run configuration (JSON); default: ask the world",
+    )
+    parser.add_argument(
+        "--controller",
+        default=None,
+        metavar="PATH.py|module[:NAME]",
+        help="where this host has the run's plug-in controller (default: where the run's "
+        "configuration names it); its source must be the configured one (its sha256)",
     )
     parser.add_argument(
         "--wait",
@@ -39,12 +48,18 @@ def parse(argv: list[str] | None = None) -> AgentNodeConfig:
     run_config = config_option(parser, args.config) if args.config else None
     if run_config is not None and run_config.run_id != args.run:
         parser.error(f"--run {args.run!r} but the configuration is of run {run_config.run_id!r}")
+    if run_config is not None:
+        try:  # a missing or changed plug-in stops the agent before it joins the bus
+            plugin_of(run_config, args.controller)
+        except AgentsError as exc:
+            parser.error(str(exc))
     return AgentNodeConfig(
         agent=args.id,
         run=args.run,
         bus=bus_config(parser, args),
         run_config=run_config,
         wait=args.wait,
+        controller=args.controller,
     )
 
 

@@ -81,6 +81,8 @@ def print_report(args, report: RunReport, extra: str, stop: SignalFlag, config: 
         if line:
             say(line)
     say(report_lines.rejected_line(world, report.drops))
+    for agent, detail in report_lines.controller_errors(world).items():
+        say(f"controller of agent {agent}: {detail}")
     if report.restarts:
         say(f"restarted: {', '.join(f'{n} {c}x' for n, c in sorted(report.restarts.items()))}")
     if result.status in (0, report_lines.EXIT_LOST_AGENTS) and not args.no_eval:

@@ -31,7 +31,7 @@ DATA_KINDS = ("sensor", "cmd", "telemetry", "state", "run", "event", "pose", "cm
 ALWAYS_RECORDED = frozenset({"state", "run", "event"})
 VIEWING = "viewing"  # --record's name for the viewing channels (recorder.foxglove), no key kind
 RECORDABLE = (*DATA_KINDS, VIEWING)  # what --record may name
-AGENT_EVENT_KINDS = frozenset({"agent-drops"})
+AGENT_EVENT_KINDS = frozenset({"agent-drops", "controller-error"})
 OWN_EVENT_KINDS = frozenset({"recorder-drops", "recorder-segment"})  # never on the bus
 WORLD_EVENT_KINDS = frozenset(EVENT_KINDS) - AGENT_EVENT_KINDS - OWN_EVENT_KINDS
 

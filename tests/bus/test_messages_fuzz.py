@@ -55,7 +55,16 @@ valid_records = {
         step,
         st.tuples(*[st.floats(-MAX_DISPLACEMENT, MAX_DISPLACEMENT)] * 2),
     ),
-    Telemetry: st.builds(Telemetry, step, finite, *[st.none() | finite] * 4, st.booleans()),
+    Telemetry: st.builds(
+        Telemetry,
+        step,
+        finite,
+        st.dictionaries(
+            st.text(min_size=1, max_size=64).filter(lambda name: name not in ("k", "tau")),
+            st.none() | st.booleans() | finite | st.integers(-(2**63), 2**63) | st.text(max_size=9),
+            max_size=8,
+        ),
+    ),
     WorldState: st.integers(0, 6).flatmap(
         lambda n: st.builds(
             WorldState,
@@ -110,13 +119,13 @@ test_worldstate_decoder_accepts_or_counts = _fuzz(WorldState)
 test_event_decoder_accepts_or_counts = _fuzz(Event)
 
 
-# the fields a record may leave out (docs/protocol.md): dropping any other one is refused
-OPTIONAL = {
-    Sensor: frozenset({"rel_prev", "heading"}),
-    Command: frozenset(),
-    Telemetry: frozenset({"c", "c_est", "achievement", "beta"}),
-    WorldState: frozenset({"last_cmd"}),
-    Event: frozenset({"agent", "detail"}),
+# the fields a record must have (docs/protocol.md): dropping any other one is allowed
+REQUIRED = {
+    Sensor: frozenset({"k", "t", "rel", "phase0"}),
+    Command: frozenset({"k", "v"}),
+    Telemetry: frozenset({"k", "tau"}),
+    WorldState: frozenset({"k", "t", "pos", "psi", "alive"}),
+    Event: frozenset({"kind", "k"}),
 }
 
 
@@ -124,7 +133,7 @@ OPTIONAL = {
 @given(
     st.sampled_from(RECORDS).flatmap(
         lambda cls: st.tuples(
-            st.just(cls), valid_records[cls].flatmap(lambda r: one_defect(r, OPTIONAL[cls]))
+            st.just(cls), valid_records[cls].flatmap(lambda r: one_defect(r, REQUIRED[cls]))
         )
     )
 )

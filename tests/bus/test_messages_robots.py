@@ -96,7 +96,7 @@ def test_decoders_accept_or_count(cls):
 @pytest.mark.parametrize("cls", [Pose, CmdVel])
 def test_a_record_with_one_defect_is_refused_for_that_defect(cls):
     @FAST
-    @given(valid[cls].flatmap(lambda record: one_defect(record, frozenset())))
+    @given(valid[cls].flatmap(lambda record: one_defect(record, frozenset(record.to_wire()))))
     def check(case: tuple[bytes, str]) -> None:
         payload, reason = case
         assert outcome(cls.decode, payload) == reason

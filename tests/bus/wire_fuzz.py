@@ -124,14 +124,14 @@ def check_accepted(record: object) -> None:
 
 
 @st.composite
-def one_defect(draw: st.DrawFn, record: object, optional: frozenset[str]) -> tuple[bytes, str]:
+def one_defect(draw: st.DrawFn, record: object, required: frozenset[str]) -> tuple[bytes, str]:
     """A valid record's map with exactly one defect, and the reason it must be refused for:
     a required field dropped (missing-field), bytes where no field takes bytes
     (wrong-type), or a NaN in a float field (non-finite)."""
     wire = record.to_wire()
     name = draw(st.sampled_from(sorted(wire)))
     kinds = ["bytes"]
-    if name not in optional:
+    if name in required:
         kinds.append("drop")
     if isinstance(wire[name], float):
         kinds.append("nan")
