@@ -138,7 +138,7 @@ def role_grants(run: str, name: str, n_agents: int) -> list[dict[str, Any]]:
         return _grants(
             name,
             put=[keys.cmd(run, i), keys.telemetry(run, i), keys.event(run)],
-            sub=[keys.sensor(run, i), keys.world_run(run)],
+            sub=[keys.sensor(run, i), keys.world_run(run), keys.event(run)],  # run-end
             token=[keys.agent_token(run, i)],
             watch=[keys.world_token(run)],
             matching=everything,

@@ -53,9 +53,10 @@ ACL_MESSAGES = (
     "put", "delete", "declare_subscriber", "query", "reply", "declare_queryable",
     "liveliness_token", "liveliness_query", "declare_liveliness_subscriber",
 )  # fmt: skip
-#: what a client that is none of the run's nodes may send into the hub
-OUTSIDER_MESSAGES = ("declare_subscriber", "query", "declare_liveliness_subscriber",
-                     "liveliness_query")  # fmt: skip
+#: what a client that is none of the run's nodes may not send into the hub on the run's keys
+#: (it may subscribe, query and watch liveliness there, and use any other key)
+RUN_ONLY_MESSAGES = ("put", "delete", "reply", "declare_queryable", "liveliness_token")
+LINK_PROTOCOLS = ("tcp", "udp", "tls", "quic", "ws", "serial", "unixsock-stream", "unixpipe")
 
 
 class BusConfigError(BusError, ValueError):
@@ -142,16 +143,18 @@ def node_zid(run: str, node: str) -> str:
 class Guard:
     """What the hub does for its nodes against every other client (docs/architecture.md,
     Isolation): messages to an outsider are dropped when its link is full (the nodes'
-    are never); an outsider may subscribe and query, but put only on ``open_puts`` (the
-    real rovers' poses); no message in is larger than ``max_message`` bytes."""
+    are never); an outsider may subscribe and query anywhere, but on the ``protected``
+    keys (the run's) put only on ``open_puts`` (the real rovers' poses), and declare no
+    token or queryable there; no message in is larger than ``max_message`` bytes."""
 
     nodes: tuple[str, ...]  # the Zenoh ids of the run's nodes (node_zid)
-    open_puts: tuple[str, ...] = ()  # key expressions any client may put on
+    protected: tuple[str, ...] = ("swarm/**",)  # where outsiders may not put (the run's keys)
+    open_puts: tuple[str, ...] = ()  # key expressions in there that any client may put on
     max_message: int = MAX_MESSAGE_BYTES
     admission: bool = True  # False: keep the access control of the Zenoh config file
 
     def __post_init__(self) -> None:
-        for field in ("nodes", "open_puts"):
+        for field in ("nodes", "protected", "open_puts"):
             value = getattr(self, field)
             if isinstance(value, str) or not isinstance(value, Sequence):
                 raise BusConfigError(f"{field} must be a sequence of strings, got {value!r}")
@@ -160,8 +163,13 @@ class Guard:
             isinstance(z, str) and _ZID_RE.fullmatch(z) for z in self.nodes
         ):
             raise BusConfigError(f"nodes must be Zenoh ids (hex), got {self.nodes!r}")
-        if not all(isinstance(k, str) and k for k in self.open_puts):
-            raise BusConfigError(f"open_puts must be key expressions, got {self.open_puts!r}")
+        for field in ("protected", "open_puts"):
+            if not all(isinstance(k, str) and k for k in getattr(self, field)):
+                raise BusConfigError(
+                    f"{field} must be key expressions, got {getattr(self, field)!r}"
+                )
+        if not self.protected:
+            raise BusConfigError("protected must name at least one key expression, got ()")
         if (
             isinstance(self.max_message, bool)
             or not isinstance(self.max_message, int)
@@ -182,28 +190,35 @@ class Guard:
             {"id": "nodes-block", "zids": nodes, "messages": publications, "flows": ["egress"],
              "overwrite": {"congestion_control": "block"}},
         ]  # fmt: skip
+        every = list(ACL_MESSAGES)
         rules = [
-            {"id": "nodes", "messages": list(ACL_MESSAGES), "flows": ["ingress", "egress"],
+            {"id": "nodes", "messages": every, "flows": ["ingress", "egress"],
              "permission": "allow", "key_exprs": ["**"]},
-            {"id": "to-anyone", "messages": list(ACL_MESSAGES), "flows": ["egress"],
+            {"id": "to-anyone", "messages": every, "flows": ["egress"],
              "permission": "allow", "key_exprs": ["**"]},
-            {"id": "from-anyone", "messages": list(OUTSIDER_MESSAGES), "flows": ["ingress"],
+            {"id": "from-anyone", "messages": every, "flows": ["ingress"],
              "permission": "allow", "key_exprs": ["**"]},
+            {"id": "not-into-the-run", "messages": list(RUN_ONLY_MESSAGES),
+             "flows": ["ingress"], "permission": "deny", "key_exprs": list(self.protected)},
         ]  # fmt: skip
-        anyone = ["to-anyone", "from-anyone"]
+        subjects = [{"id": "nodes", "zids": nodes}, {"id": "anyone"}]
+        policies = [
+            {"rules": ["nodes"], "subjects": ["nodes"]},
+            {"rules": ["to-anyone", "from-anyone", "not-into-the-run"], "subjects": ["anyone"]},
+        ]
         if self.open_puts:
+            # a deny wins within a subject, an allow across them: the open keys are allowed
+            # to a second catch-all subject (told apart from the first by its protocols)
             rules.append({"id": "open-puts", "messages": ["put"], "flows": ["ingress"],
                           "permission": "allow", "key_exprs": list(self.open_puts)})  # fmt: skip
-            anyone.append("open-puts")
+            subjects.append({"id": "anyone-again", "link_protocols": list(LINK_PROTOCOLS)})
+            policies.append({"rules": ["open-puts"], "subjects": ["anyone-again"]})
         acl = {
             "enabled": True,
             "default_permission": "deny",
             "rules": rules,
-            "subjects": [{"id": "nodes", "zids": nodes}, {"id": "anyone"}],
-            "policies": [
-                {"rules": ["nodes"], "subjects": ["nodes"]},
-                {"rules": anyone, "subjects": ["anyone"]},
-            ],
+            "subjects": subjects,
+            "policies": policies,
         }
         return [
             ("qos/network", json.dumps(qos)),

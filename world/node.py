@@ -810,6 +810,7 @@ def node_bus(cfg: WorldNodeConfig) -> BusConfig:
     ]
     guard = Guard(
         nodes=tuple(nodes),
+        protected=(keys.everything(run),),
         open_puts=tuple(keys.pose(run, i) for i in config.robots),
         admission=bus.config_file is None,  # a Zenoh config file keeps its access control
     )

@@ -164,13 +164,16 @@ def test_a_secure_run_refuses_forgeries_and_equals_the_plain_run(tmp_path, keys_
     assert d_secure[9] < 0.3 * d_secure[0]  # it forms
 
 
-def test_without_the_profile_the_same_attack_reaches_the_world(tmp_path):
-    """The control of the test above: on the plain profile anyone's command for agent 0
-    reaches the world (applied when first, else counted a duplicate)."""
+def test_without_the_profile_the_same_attack_is_kept_out_by_the_guard(tmp_path):
+    """The control of the test above: on the plain profile a client without a node's id
+    may not put on the run's keys (the hub's Guard, docs/architecture.md): its commands
+    for agent 0 never reach the world (before the Guard they were applied when first,
+    else counted as duplicates)."""
     code, output, counts, out = attacked_run(tmp_path, "open", None)
     assert counts["forged_cmds"] >= 100, counts
     summary = summary_of(Path(str(out.with_suffix("")) + ".logs"))
-    assert summary["rejected"].get("cmd", {}).get("duplicate", 0) > 0 or code != 0, summary
+    assert summary["rejected"].get("cmd", {}).get("duplicate", 0) == 0, summary
+    assert code == 0 and summary["lost"] == [], (code, output)
 
 
 def test_usrpwd_needs_the_right_password(tmp_path, keys_dir):
