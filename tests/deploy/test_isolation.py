@@ -93,12 +93,13 @@ def test_floods_and_giant_messages_cost_the_flooder(tmp_path):
 def test_a_second_process_with_an_agents_index_is_refused(tmp_path):
     """A second ``python -m agents --id 2`` joins the running run: the hub refuses its node
     id (agent 2 holds it), it tells the world and exits 4; the world names it in an event
-    and the summary, and the run's states are the clean run's."""
+    and the summary, and the run's states are the clean run's. The run outlasts the
+    second agent's 12 s of tries (ID_TAKEN_WAIT) even on an idle machine."""
     port = free_tcp_port()
     out = tmp_path / "run.mcap"
     launcher = subprocess.Popen(
         [sys.executable, str(RUN_SWARM), "--agents", "5", "--method", "2", "--seed", "3",
-         "--steps", "6000", "--run-id", "t", "--out", str(out), "--no-progress", "--no-eval",
+         "--steps", "12000", "--run-id", "t", "--out", str(out), "--no-progress", "--no-eval",
          "--endpoint", f"tcp/127.0.0.1:{port}"],
         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=tmp_path,
     )  # fmt: skip
@@ -124,7 +125,7 @@ def test_a_second_process_with_an_agents_index_is_refused(tmp_path):
     assert [(e.kind, e.agent) for e in events if e.kind == "agent-refused"] == [
         ("agent-refused", 2)
     ]
-    config = RunConfig(run_id="t", n_agents=5, method=2, steps=6000, seed=3)
+    config = RunConfig(run_id="t", n_agents=5, method=2, steps=12000, seed=3)
     run_inproc(config, tmp_path / "inproc.mcap")
     assert [s.encode() for s in log.states()] == [
         s.encode() for s in read_log(tmp_path / "inproc.mcap").states()
