@@ -9,7 +9,6 @@ MODE is one of intruder.py's modes, or ``none`` for the run alone.
 from __future__ import annotations
 
 import argparse
-import os
 import subprocess
 import sys
 import tempfile
@@ -24,15 +23,6 @@ from deploy.swarm import SwarmOptions, run_swarm
 from recorder.log import read_log
 
 INTRUDER = Path(__file__).resolve().parents[1] / "tests" / "deploy" / "intruder.py"
-
-
-def intruder_env() -> dict[str, str]:
-    env = dict(os.environ)
-    if "ISO_INTRUDER_RUNTIME" in env:
-        env["ZENOH_RUNTIME"] = env.pop("ISO_INTRUDER_RUNTIME")
-        if not env["ZENOH_RUNTIME"]:
-            del env["ZENOH_RUNTIME"]
-    return env
 
 
 def main() -> None:
@@ -53,7 +43,7 @@ def main() -> None:
             intruder = subprocess.Popen(
                 [sys.executable, str(INTRUDER), args.mode, str(port), "iso",
                  str(args.seconds), str(args.rate)],
-                stdout=subprocess.PIPE, text=True, env=intruder_env(),
+                stdout=subprocess.PIPE, text=True,
             )  # fmt: skip
         start = time.monotonic()
         result = run_swarm(

@@ -224,8 +224,6 @@ class Guard:
             ("qos/network", json.dumps(qos)),
             *([("access_control", json.dumps(acl))] if self.admission else []),
             ("transport/link/rx/max_message_size", json.dumps(self.max_message)),
-            # a put to a full outsider's link is dropped at once, not after 1 ms
-            ("transport/link/tx/queue/congestion_control/drop/wait_before_drop", "1000"),
         ]
 
 
