@@ -17,6 +17,7 @@ from dataclasses import dataclass, field
 
 from agents.beta import BetaStrategy, create_beta
 from agents.errors import ConfigError, ObservationError
+from agents.estimators_study import READINGS, STUDY_ESTIMATORS, ReadingController
 from agents.phase import phase
 from agents.shapes import Shape
 from bus.messages import Command, Sensor, Telemetry
@@ -157,7 +158,7 @@ class Method2Controller:
         return Command(k=obs.k, v=(ux, uy)), telemetry
 
 
-Controller = Method1Controller | Method2Controller
+Controller = Method1Controller | Method2Controller | ReadingController
 
 
 def create_controller(
@@ -168,4 +169,6 @@ def create_controller(
         return Method1Controller(config, shape)
     if rng is None:
         raise ConfigError("Method 2 needs a random generator (agent_rng(seed, index))")
+    if config.estimator in STUDY_ESTIMATORS:  # the estimator study's readings
+        return ReadingController(config, shape, rng, READINGS[config.estimator])
     return Method2Controller(config, shape, rng)

@@ -24,7 +24,14 @@ from bus.messages import MAX_AGENTS, MAX_DISPLACEMENT, pack, unpack
 
 METHODS = (1, 2)
 BETA_STRATEGIES = tuple(beta_strategies.STRATEGIES)  # named once, in agents/beta.py
-ESTIMATORS = ("matched", "paper")
+# matched and paper (agents.controllers), then the estimator study's other readings of the
+# paper's Method 2 (agents.estimators_study.READINGS, docs/methods.md)
+ESTIMATORS = (
+    "matched", "paper", "matched-body", "matched-abs-after", "matched-abs-after-body",
+    "matched-rel-before", "matched-rel-before-body", "matched-rel-after",
+    "matched-rel-after-body", "paper-body", "paper-abs-after", "paper-abs-after-body",
+    "paper-rel-before", "paper-rel-before-body", "paper-rel-after", "paper-rel-after-body",
+)
 CLOCKS = ("lockstep", "realtime")
 KINEMATICS = ("single-integrator", "unicycle")  # world.kinematics has the unicycle's law
 # A TurtleBot3 Burger's limits (its specification; accelerations: turtlebot3_navigation2's

@@ -41,6 +41,7 @@ from recorder.plots import plot_trajectories
 
 ROOT = Path(__file__).resolve().parents[1]
 NOISE_STUDY = ROOT / "benchmarks" / "noise_study.py"
+STUDY = Path("estimators") / "results.json"  # deploy/estimator_study.py's, quoted if there
 BUS_DEFAULT = (Setting(method=1), Setting(method=2))  # fourier1, N = 3, achievement-decrease
 
 
@@ -98,10 +99,13 @@ def machine() -> str:
 
 
 def commit(output: Path | None = None) -> str:
-    """The checkout's commit, ``-dirty`` when a tracked file differs from it; changes
-    under ``output`` (what the command writes over) do not count."""
+    """The commit of the checkout this code lives in (wherever ``output`` is),
+    ``-dirty`` when a tracked file differs from it; changes under ``output`` (what the
+    command writes over) do not count."""
     git = ["git", "-C", str(ROOT)]
-    pathspec = ["--", "."] + ([f":(exclude){Path(output).resolve()}"] if output else [])
+    inside = output is not None and Path(output).resolve().is_relative_to(ROOT)
+    # git refuses a pathspec outside the repository: an output elsewhere needs no exclusion
+    pathspec = ["--", "."] + ([f":(exclude){Path(output).resolve()}"] if inside else [])
     try:
         head = subprocess.run(
             [*git, "rev-parse", "--short=12", "HEAD"],
@@ -199,6 +203,20 @@ def load_results(path: Path, plan: Plan) -> tuple:
         data["machine"],
         (data.get("command") or "python deploy/reproduce_paper.py (an earlier run)"),
     )
+
+
+def load_study(out: Path) -> dict | None:
+    """``<out>/estimators/results.json`` (deploy/estimator_study.py), None if absent."""
+    path = out / STUDY
+    if not path.is_file():
+        return None
+    try:
+        data = json.loads(path.read_text(encoding="utf-8"))
+        if not isinstance(data, dict) or not {"outcomes", "finding", "seeds"} <= set(data):
+            raise ValueError("not an estimator study's results")
+    except (OSError, ValueError) as exc:
+        raise PaperError(f"{path} cannot be read: {exc}") from exc
+    return data
 
 
 def figures(plan: Plan, results, kept, out: Path, bus) -> None:
@@ -307,11 +325,16 @@ def main(argv: list[str] | None = None) -> int:
     except KeyboardInterrupt:
         print("reproduce_paper: interrupted; the report was not written", file=sys.stderr)
         return 130
+    try:
+        study = load_study(out)
+    except PaperError as exc:
+        print(f"reproduce_paper: {exc}", file=sys.stderr)
+        return 1
     ctx = Context(
         command=command.strip(), date=date, commit=revision, machine=host,
         wall=timing.wall, cpu=timing.cpu, warm=timing.warm, workers=timing.workers,
         runs=timing.runs, noise=noise, noise_command=noise_command, bus=bus,
-        bus_seconds=bus_seconds,
+        bus_seconds=bus_seconds, study=study,
     )  # fmt: skip
     (out / "README.md").write_text(compose(plan, results, ctx), encoding="utf-8")
     print(f"wrote {out / 'README.md'}")

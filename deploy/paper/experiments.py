@@ -7,6 +7,7 @@ several groups (fourier1 at N = 3 is in most of them) is run once per seed.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field, replace
 
 from agents.beta import STRATEGIES
@@ -38,6 +39,7 @@ class Setting:
     estimator: str = "matched"
     dropout: float = 0.0  # both directions of every agent's link
     latency: float = 0.0  # seconds, both directions
+    frame_spread: float = math.pi  # 0: the agents' frames aligned at k = 0 (the study)
 
     def __post_init__(self) -> None:
         if self.method == 1:  # Method 1 has no beta and no estimator: one key per run
@@ -57,6 +59,8 @@ class Setting:
             parts.append(f"drop{self.dropout:g}")
         if self.latency:
             parts.append(f"lat{self.latency:g}s")
+        if self.frame_spread != math.pi:
+            parts.append(f"spread{self.frame_spread:g}")
         return "-".join(parts)
 
     @property
@@ -81,6 +85,7 @@ class Setting:
             steps=steps,
             seed=seed,
             links=links,
+            frame_spread=self.frame_spread,
         )
 
 

@@ -13,18 +13,31 @@ from functools import cache
 
 import numpy as np
 
-from agents.shapes import shape_from_spec
-from deploy.paper.experiments import BETAS, FOURIER, METHOD2_BETA, POLYGONS, Entry, Plan
+from agents.beta import create_beta
+from agents.shapes import FOURIER_COEFFICIENTS, shape_from_spec
+from bus.runconfig import RunConfig
+from deploy.paper import PaperError
+from deploy.paper.experiments import (
+    BETAS,
+    FOURIER,
+    METHOD2_BETA,
+    POLYGONS,
+    Entry,
+    Plan,
+    build_plan,
+)
 from deploy.paper.published import (
     ARXIV,
+    COEFFICIENTS,
+    COEFFICIENTS_SOURCE,
     PUBLISHED,
     URL,
     Number,
-    PaperSetting,
     Published,
     given,
 )
 from deploy.paper.runner import RunResult, band
+from world.model import initial_positions
 
 FORMED = 0.05  # d(10) at most 5 % of the formation's diameter: the shape is formed
 BROKEN = 0.10  # once formed, a later d(s) above 10 % of the diameter: it broke up
@@ -229,20 +242,72 @@ def _formation_claim(
     return Claim(claim, ", ".join(parts), _verdict(kept, total), said)
 
 
+def first_formed(result: RunResult, shape: str) -> int | None:
+    """The first period s (1-based) with d(s) <= ``FORMED`` of the diameter, or None."""
+    limit = FORMED * diameter(shape)
+    return next((s + 1 for s, d in enumerate(result.d)
+                 if d is not None and math.isfinite(d) and d <= limit), None)  # fmt: skip
+
+
+def holds_and_breaks(entries: Sequence[Entry], results: Results) -> dict[str, tuple[int, int, int]]:
+    """Per beta strategy: (runs formed by s = 3, i.e. k = 250 rounded up to a period,
+    and never broken up; runs that broke up once formed; runs)."""
+    out = {}
+    for e in entries:
+        runs = list(results[e.setting.key].values())
+        early = sum((first_formed(r, e.setting.shape) or 99) <= 3
+                    and not broke_up(r, e.setting.shape) for r in runs)  # fmt: skip
+        broke = sum(broke_up(r, e.setting.shape) for r in runs)
+        out[e.label] = (early, broke, len(runs))
+    return out
+
+
+def paper_picture(counts: dict[str, tuple[int, int, int]]) -> str:
+    """The verdict on "achievement-decrease holds, the other four form, then break up"."""
+    ad = counts.get(METHOD2_BETA)
+    others = [v for b, v in counts.items() if b != METHOD2_BETA]
+    if ad is None or not others:
+        return "not held"
+    ad_holds = ad[0] == ad[2]
+    others_break = sum(v[1] for v in others)
+    total = sum(v[2] for v in others)
+    if ad_holds and others_break == total:
+        return "held"
+    if ad[0] == 0 or others_break == 0:
+        return "not held"
+    return "partly"
+
+
+def picture_text(counts: dict[str, tuple[int, int, int]]) -> str:
+    return "; ".join(f"{b} formed by s = 3 and kept {v[0]}/{v[2]}, broke up {v[1]}/{v[2]}"
+                     for b, v in counts.items())  # fmt: skip
+
+
 def claims(plan: Plan, results: Results, paper: Published = PUBLISHED) -> list[Claim]:
     """One line per claim of the paper that the plan tests, with the paper's words."""
     out = []
-    shapes = _said(paper, "shapes", "stabilize")
-    methods = _said(paper, "scenarios", "shapes", "stabilize")
     out.append(_formation_claim(
         "Method 1 (shared heading) forms every Fourier shape with N = 3, and none breaks up "
-        "once formed", plan.groups["method1"], results, methods,
+        "once formed", plan.groups["method1"], results,
+        _said(paper, "scenarios", "shapes", "method1"),
     ))  # fmt: skip
     fourier = [s for s in FOURIER if f"method2-{s}" in plan.groups]
     m2 = [e for s in fourier for e in plan.groups[f"method2-{s}"]]
-    out.append(_formation_claim(
-        "Method 2 (no shared frame) forms the Fourier shapes with N = 3 under each beta "
-        "strategy, and none breaks up once formed", m2, results, methods, lambda e: e.label,
+    runs = [(e, r) for e in m2 for r in results[e.setting.key].values()]
+    lower = sum(r.d[-1] is not None and r.d[0] is not None and r.d[-1] < r.d[0] for _, r in runs)
+    ok, total = _formed_count(m2, results)
+    out.append(Claim(
+        "Method 2 (no shared frame): d(10) is below d(1) under every beta strategy on every "
+        "Fourier shape (N = 3)",
+        f"{lower} of {len(runs)} runs with d(10) < d(1); {ok} of {total} formed",
+        _verdict(lower, len(runs)), _said(paper, "method2"),
+    ))  # fmt: skip
+    f1 = plan.groups["method2-fourier1"]
+    counts = holds_and_breaks(f1, results)
+    out.append(Claim(
+        "on fourier1 (Shape 1), achievement-decrease forms by k = 250 and keeps the formation, "
+        "while the other strategies form it and then break up (the `matched` estimator)",
+        picture_text(counts), paper_picture(counts), _said(paper, "holds", "breakdown", "shape1"),
     ))  # fmt: skip
     per_beta = {}
     for beta in dict.fromkeys(e.label for e in m2):
@@ -259,13 +324,12 @@ def claims(plan: Plan, results: Results, paper: Published = PUBLISHED) -> list[C
     ranked = sorted(per_beta, key=lambda b: (-per_beta[b][0], medians[b]))
     verdict = "held" if ranked[0] == ad else ("partly" if ad in best else "not held")
     out.append(Claim(
-        "achievement-decrease is the most robust strategy of Method 2 (the most runs formed, "
+        "achievement-decrease is the best strategy of Method 2 (the most runs formed, "
         "then the lowest median d(10))",
         "runs formed, then median d(10) over shapes and seeds: "
         + ", ".join(f"{b} {per_beta[b][0]}/{per_beta[b][1]}, {num(medians[b])} u" for b in ranked),
         verdict, _said(paper, "robust"),
     ))  # fmt: skip
-    f1 = plan.groups["method2-fourier1"]
     late = {
         e.label: statistics.median(
             sum(r.rotations[len(r.rotations) // 2 :]) for r in results[e.setting.key].values()
@@ -283,19 +347,44 @@ def claims(plan: Plan, results: Results, paper: Published = PUBLISHED) -> list[C
         + ", ".join(f"{b} {num(late[b])}" for b in order),
         verdict, _said(paper, "rotation"),
     ))  # fmt: skip
+    rows = {e.label: median_beta(results, e) for e in f1}
+    if ad in rows:
+        b = rows[ad]
+        falls = b[0] is not None and b[-1] is not None and b[-1] < b[0]
+        out.append(Claim(
+            "achievement-decrease's per-period beta falls as the periods go on (fourier1)",
+            f"median beta, period 1 -> 10: {num(b[0])} -> {num(b[-1])} (Table 3: 0.02 -> 0.001)",
+            "held" if falls else "not held", _said(paper, "beta-decrease"),
+        ))  # fmt: skip
+    if "achievement-increase" in rows:
+        b = rows["achievement-increase"]
+        near = sum(v is not None and v >= 0.95 for v in b)
+        out.append(Claim(
+            "achievement-increase's per-period beta is 1 (0.95 or more) in every period "
+            "(fourier1)",
+            f"{near} of {len(b)} periods at 0.95 or more; median beta per period "
+            + ", ".join(num(v) for v in b),
+            _verdict(near, len(b)), _said(paper, "beta-one"),
+        ))  # fmt: skip
     out.append(_formation_claim(
         "both methods form the square, the heart and the star, and none breaks up once "
-        "formed", plan.groups["polygons"], results, shapes, lambda e: e.label,
+        "formed", plan.groups["polygons"], results, _said(paper, "shapes", "polygons"),
+        lambda e: e.label,
     ))  # fmt: skip
     agents = [e for e in plan.groups["agents"] if e.setting.alpha == 0.01]
+    ns = sorted({e.setting.n for e in agents})
+    harder, pairs = 0, []
+    for m in (1, 2):
+        mine = [e for n in ns for e in agents if e.setting.n == n and e.setting.method == m]
+        ds = [statistics.median(final(results, e)) / diameter(e.setting.shape) for e in mine]
+        harder += all(b >= a for a, b in zip(ds, ds[1:]))
+        pairs.append(f"Method {m}: " + " -> ".join(f"{100 * d:.2g} %" for d in ds))
     ok, total = _formed_count(agents, results)
-    detail = "; ".join(f"{e.label.split(', alpha')[0]} {_formed_count([e], results)[0]}/"
-                       f"{_formed_count([e], results)[1]}" for e in agents)  # fmt: skip
-    ns = ", ".join(str(n) for n in dict.fromkeys(e.setting.n for e in agents))
     out.append(Claim(
-        f"the methods scale to more agents (N = {ns}, alpha = 0.01)",
-        f"{ok} of {total} runs formed ({detail})",
-        _verdict(ok, total), _said(paper, "agents"),
+        f"forming gets harder with more agents (N = {', '.join(map(str, ns))}, alpha = 0.01): "
+        "median d(10) as a share of the diameter grows with N, in both methods",
+        "; ".join(pairs) + f"; {ok} of {total} runs formed",
+        _verdict(harder, 2), _said(paper, "agents"),
     ))  # fmt: skip
     big = [e for e in plan.groups["agents"] if e.setting.alpha != 0.01]
     if big:
@@ -315,53 +404,107 @@ def claims(plan: Plan, results: Results, paper: Published = PUBLISHED) -> list[C
             "median d(10), alpha 0.01 -> 0.1: " + "; ".join(pairs),
             _verdict(better, len(big)), _said(paper, "alpha"),
         ))  # fmt: skip
+        m2big = [e for e in big if e.setting.method == 2]
+        if m2big:
+            f, t = _formed_count(m2big, results)
+            out.append(Claim(
+                f"yet Method 2 at N = {n}, alpha = 0.1 does not form (d(10) above 5 % of the "
+                "diameter)",
+                f"{t - f} of {t} runs not formed; median d(10) "
+                f"{num(statistics.median(final(results, m2big[0])))} u",
+                _verdict(t - f, t), _said(paper, "alpha-m2"),
+            ))  # fmt: skip
     return out
 
 
+def median_beta(results: Results, entry: Entry) -> list[float | None]:
+    """Per period, the median over seeds of the period's mean beta."""
+    runs = list(results[entry.setting.key].values())
+    periods = len(runs[0].beta or ())
+    return [(band(r.beta[s] for r in runs) or (None,))[0] for s in range(periods)]
+
+
 def sources_note(paper: Published = PUBLISHED) -> str:
-    """What of the paper stands beside the measurements, and what could not be read."""
+    """Where the paper's words and numbers come from, and what of them stands here."""
     numbers = paper.given_numbers()
     beta = [r for r in paper.beta if given(r)]
-    summaries = sorted(
-        {(c.source.document, c.source.url) for c in paper.claims
-         if not c.source.own_words and c.source.url}
-    )  # fmt: skip
+    figures = sorted({n.source.where for n in paper.numbers if n.status == "absent"})
     text = [
-        f"The paper is {ARXIV} ({URL}). Its claims below are quoted from its abstract, or "
-        "from a third party's summary of its results ("
-        + "; ".join(f"{d}, {u}" for d, u in summaries)
-        + "; marked *not the paper's words*); where the source is this project's reading of "
-        "the paper's experiments, the claim is what that experiment is there to show."
+        f"The paper is {ARXIV} ({URL}), read in full from its LaTeX source. Every claim "
+        "below is quoted from it, with the section or table it stands in (sections as its "
+        "LaTeX numbers them, its own label beside; LaTeX markup written as plain text).",
+        f"{len(numbers)} of the paper's d(10) values and {len(beta)} of its per-period "
+        "beta rows stand beside ours in the tables below.",
     ]
-    unread = [n for n in paper.numbers if n.status == "not reached"]
-    unread_beta = [r for r in paper.beta if r.status == "not reached"]
-    if numbers or beta:
+    if figures:
         text.append(
-            f"{len(numbers)} of the paper's d(10) values and {len(beta)} of its per-period "
-            "beta rows stand beside ours in the tables below."
+            "The paper gives its d(s) only as curves in its figures ("
+            + ", ".join(figures)
+            + "), whose images are not in its source: what those curves show is quoted from "
+            "its text, and no d(10) of the paper is a number here."
         )
-    if unread or unread_beta:
-        text.append(
-            f"Of {ARXIV} only the abstract and the opening of the introduction could be "
-            "read when these sources were gathered, not its settings, results, tables or "
-            f"figures: so {len(unread)} of its d(10) values and {len(unread_beta)} of its "
-            "per-period beta rows are not beside ours, and the settings are this project's "
-            "defaults (docs/configuration.md), unchecked against the paper. "
-            "`deploy/paper/published.py` holds an entry "
-            "for each, to be filled in from the paper."
-        )
-    differ = [s for s in paper.settings if given_setting(s) and s.paper != s.spec]
-    if differ:
-        text.append(
-            "The paper's settings that differ from this project's defaults: "
-            + "; ".join(f"{s.name}: paper {s.paper}, here {s.spec} ({s.source.cite()})"
-                        for s in differ) + "."
-        )  # fmt: skip
     return " ".join(text)
 
 
-def given_setting(setting: PaperSetting) -> bool:
-    return setting.paper is not None and setting.status in ("stated", "figure")
+def project_default(key: str):
+    """This project's default for a ``PaperSetting.project`` key."""
+    kind, _, name = key.partition(":")
+    if kind == "run":
+        return float(getattr(RunConfig(), name))
+    if kind == "beta":
+        strategy, _, constant = name.partition(":")
+        return float(getattr(create_beta(strategy), constant))
+    if kind == "world":
+        return tuple(float(v) + 0.0 for v in np.round(initial_positions(3, 15.0).mean(0), 12))
+    if kind == "plan":
+        agents = build_plan().groups["agents"]
+        if name == "agents":
+            return tuple(sorted({float(e.setting.n) for e in agents}))
+        return max(e.setting.alpha for e in agents)
+    if kind == "shapes":
+        return "Table 2" if coefficients_match() else "differ from Table 2"
+    if kind == "metric":
+        return "least squares, then Nelder-Mead"
+    raise PaperError(f"no project default {key!r}")
+
+
+def coefficients_match(paper: dict = COEFFICIENTS) -> bool:
+    """Whether the built-in fourier1..5 have Table 2's coefficients, to the table's digits."""
+    return set(paper) <= set(FOURIER_COEFFICIENTS) and all(
+        len(mine) == len(theirs) and all(abs(a - b) < 5e-3 for a, b in zip(mine, theirs))
+        for name in paper
+        for mine, theirs in zip(FOURIER_COEFFICIENTS[name], paper[name])
+    )
+
+
+def _setting_value(value) -> str:
+    if value is None:
+        return "-"
+    if isinstance(value, tuple):
+        return "(" + ", ".join(num(v, 4) for v in value) + ")"
+    return value if isinstance(value, str) else num(value, 4)
+
+
+def settings_table(paper: Published = PUBLISHED) -> list[str]:
+    """The paper's settings beside this project's defaults: equal or not, and why."""
+    lines = [
+        "| setting | the paper | its value | this project's default | equal | why / note |",
+        "|---|---|---|---|---|---|",
+    ]
+    for s in paper.settings:
+        mine = project_default(s.project)
+        if s.value is None:
+            equal = "not stated"
+        elif isinstance(s.value, str) or isinstance(mine, str):
+            equal = "yes" if s.value == mine else "no"
+        else:
+            a, b = np.atleast_1d(s.value), np.atleast_1d(mine)
+            equal = "yes" if a.shape == b.shape and np.allclose(a, b, rtol=1e-9) else "no"
+        pi = s.project == "run:frame_spread" and mine == math.pi
+        shown = "pi" if pi else _setting_value(mine)
+        lines.append(f"| {s.name} | {s.paper} ({s.source.where}) | {_setting_value(s.value)} | "
+                     f"{shown} | {equal} | {s.why} |")  # fmt: skip
+    return lines
 
 
 def final(results: Results, entry: Entry) -> list[float]:
@@ -378,6 +521,43 @@ def why_estimators() -> str:
         "Fourier shapes bend sharply), while `matched` compares it with the tangent that "
         "produced it (docs/methods.md)."
     )
+
+
+def study_claim(study: dict, paper: Published = PUBLISHED) -> Claim:
+    """The verdict on the paper's cause of the breakups, from the estimator study."""
+    outcomes = study["outcomes"]
+    shown = [o for o in outcomes if o["picture"]]
+    seeds = len(study["seeds"])
+    names = ", ".join(f"`{o['estimator']}` (frames {o['frames']})" for o in shown)
+    measured = (
+        f"{len(shown)} of {len(outcomes)} readings, {seeds} seeds each, show it"
+        + (f": {names}" if shown else "")
+        + "; the breakups per strategy are in section 7"
+    )
+    return Claim(
+        "some reading of Section 3.2 gives the picture of Section 4.2 on fourier1 "
+        "(achievement-decrease holds, the others form, then break up) from the errors of "
+        "the predecessor's estimated vector (the estimator study)",
+        measured, "held" if shown else "not held", _said(paper, "cause"),
+    )  # fmt: skip
+
+
+def study_section(study: dict) -> list[str]:
+    """Section 7's account of the estimator study (estimators/README.md has all of it)."""
+    lines = [study["finding"], ""]
+    head = "| reading | " + " | ".join(f"{b}: broke up" for b in BETAS)
+    lines += [head + " | the paper's picture |", "|---|" + "---|" * (len(BETAS) + 1)]
+    for o in study["outcomes"]:
+        cells = [f"{o['per_beta'][b]['broke_up']}/{o['per_beta'][b]['runs']}" for b in BETAS]
+        lines.append(f"| `{o['estimator']}`, frames {o['frames']} | " + " | ".join(cells)
+                     + f" | {'**yes**' if o['picture'] else 'no'} |")  # fmt: skip
+    lines += [
+        "",
+        f"From `{study['command']}` ({study['date']}, commit `{study['commit']}`); its "
+        "d(s) curves, and its beta rows beside Table 3, are in "
+        "[estimators/README.md](estimators/README.md).",
+    ]
+    return lines
 
 
 @dataclass(frozen=True)
@@ -397,6 +577,7 @@ class Context:
     noise_command: str
     bus: list[tuple[str, list, list]] | None  # (label, in-process d, bus d)
     bus_seconds: float = 0.0
+    study: dict | None = None  # the estimator study's results.json, None if not run
 
 
 def _figure(name: str, alt: str) -> str:
@@ -450,7 +631,7 @@ def compose(plan: Plan, results: Results, ctx: Context, paper: Published = PUBLI
     add("")
     add(sources_note(paper))
     add("")
-    add("The paper's claims, each in the words of its source and with where it stands:")
+    add("The paper's claims that this report tests, each in the paper's words:")
     add("")
     for c in paper.claims:
         add(f"- *{c.key}*: {c.text()}")
@@ -458,6 +639,8 @@ def compose(plan: Plan, results: Results, ctx: Context, paper: Published = PUBLI
     add("| the paper's claim | tested here as | measured | verdict |")
     add("|---|---|---|---|")
     found = claims(plan, results, paper)
+    if ctx.study is not None:
+        found.append(study_claim(ctx.study, paper))
     for c in found:
         add(f"| {c.said} | {c.claim} | {c.measured} | **{c.verdict}** |")
     add("")
@@ -491,6 +674,22 @@ def compose(plan: Plan, results: Results, ctx: Context, paper: Published = PUBLI
                 + "."
             )
             add("")
+    add("What the paper says that this report does not test:")
+    add("")
+    for u in paper.untested:
+        add(f"- *{u.claim.key}*: {u.claim.text()}; untested: {u.why}")
+    add("")
+    add("### The paper's settings beside this project's defaults")
+    add("")
+    out.extend(settings_table(paper))
+    add("")
+    add(
+        f"The Fourier coefficients of {COEFFICIENTS_SOURCE.cite()} "
+        + ("are those of the built-in shapes fourier1 to fourier5 (agents/shapes.py), "
+           "digit for digit." if coefficients_match() else
+           "DIFFER from the built-in shapes of agents/shapes.py.")
+    )  # fmt: skip
+    add("")
     add("## 1. The desired shapes")
     add("")
     add(_figure("shapes.png", "desired shapes"))
@@ -552,13 +751,21 @@ def compose(plan: Plan, results: Results, ctx: Context, paper: Published = PUBLI
     add("")
     out.extend(d_table(plan.groups["polygons"], results, paper=paper))
     add("")
-    add("## 7. Method 2: the paper's estimator beside the matched one")
+    add("## 7. Method 2: the paper's estimator beside the matched one, and the study")
     add("")
     add(_figure("ds_estimator.png", "d(s), estimators"))
     add("")
     out.extend(d_table(plan.groups["estimator"], results))
     add("")
     add(why_estimators())
+    add("")
+    add("### The estimator study")
+    add("")
+    if ctx.study is None:
+        add("Not run for this report: `python deploy/estimator_study.py --out "
+            "<report>/estimators` writes it, and this page quotes it.")  # fmt: skip
+    else:
+        out.extend(study_section(ctx.study))
     add("")
     add("## 8. Beyond the paper")
     add("")

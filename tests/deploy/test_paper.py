@@ -88,3 +88,16 @@ def test_bad_options_exit_2_before_anything_runs(tmp_path, capsys, args, message
     assert stop.value.code == 2
     assert message in capsys.readouterr().err
     assert not (tmp_path / "r").exists()
+
+
+def test_the_report_names_the_commit_of_its_code_wherever_it_is_written(tmp_path):
+    import subprocess
+
+    script = load_script()
+    head = subprocess.run(
+        ["git", "-C", str(ROOT), "rev-parse", "--short=12", "HEAD"],
+        capture_output=True, text=True, check=True,
+    ).stdout.strip()  # fmt: skip
+    outside = script.commit(tmp_path / "r")  # --out outside the repository (issue 23 item 4)
+    assert outside.removesuffix("-dirty") == head
+    assert script.commit(ROOT / "report").removesuffix("-dirty") == head
