@@ -136,7 +136,8 @@ UNTESTED: tuple[Untested, ...] = (
              "no run here holds beta at levels other than the paper's strategies"),
     Untested(_q("ai-like-others", "no significant difference in formation achievement is "
                 "observed compared to the other three methods", RESULTS),
-             "tested only as the breakup counts of the estimator study, not as its own line"),
+             "the estimator study counts achievement-increase's breakups beside the others' "
+             "(section 7), but no verdict line compares them"),
     Untested(_q("v2-small", "In scenarios with numerous agents, predecessor positions are "
                 "relatively closer, reducing the magnitude of the term v_{i2}.", AGENTS),
              "the runs log no |v_i2|; only alpha's effect at N = 30 is tested"),
@@ -303,6 +304,11 @@ SETTINGS: tuple[PaperSetting, ...] = (
          "beta:achievement-increase:initial",
          why="used until the agent's first estimate (k = 0 only, when every reading has one)"),
     _set("Fourier coefficients", "Table 2", "Table 2", "shapes:fourier", TABLE_COEFFICIENTS),
+    _set("Method 2: the tangent its estimate compares with", "tau_{n(i)}(k) (Eq. theta_ni)",
+         "paper", "run:estimator", METHOD2,
+         why="the printed phase is one step ahead of the move it is compared with, and no "
+         "formation holds with it here; `matched` takes the phase that made the move "
+         "(section 7, docs/methods.md)"),
     _set("agents' frames at k = 0", "not stated (A5: each agent knows its orientation "
          "phi_i(0) at k = 0)", None, "run:frame_spread", _at("Section 2 (sc:statement)"),
          why="the project draws each frame psi_i uniformly in [-pi, pi), the hardest case; "

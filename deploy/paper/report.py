@@ -450,7 +450,8 @@ def project_default(key: str):
     """This project's default for a ``PaperSetting.project`` key."""
     kind, _, name = key.partition(":")
     if kind == "run":
-        return float(getattr(RunConfig(), name))
+        value = getattr(RunConfig(), name)
+        return value if isinstance(value, str) else float(value)
     if kind == "beta":
         strategy, _, constant = name.partition(":")
         return float(getattr(create_beta(strategy), constant))

@@ -66,7 +66,7 @@ def test_the_report_has_every_section_and_figure(report):
     assert "`--quick` report" in text
     verdicts = [line for line in text.splitlines() if line.endswith(("**held** |",
                 "**partly** |", "**not held** |"))]  # fmt: skip
-    assert len(verdicts) == 7
+    assert len(verdicts) == 10  # the quick plan has no achievement-increase, no study
 
 
 def test_every_run_is_scored_and_complete(report):

@@ -116,6 +116,7 @@ def test_published_holds_every_simulation_setting_and_the_table_compares_them():
     assert equal["Fourier coefficients"] == "yes"
     assert equal["agents' frames at k = 0"] == "not stated"
     assert equal["d(s) minimiser"] == "no"
+    assert equal["Method 2: the tangent its estimate compares with"] == "no"
     other = replace(PUBLISHED, settings=(replace(by_key["run:radius"], value=20.0),))
     assert settings_table(other)[2].split(" | ")[4] == "no"
     with pytest.raises(PaperError, match="a value needs status stated"):
