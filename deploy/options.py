@@ -83,9 +83,13 @@ def add_run_options(parser: argparse.ArgumentParser) -> None:
     run.add_argument(
         "--estimator",
         choices=ESTIMATORS,
+        metavar="NAME",
         default=d.estimator,
-        help="Method 2: the predecessor phase its frame estimate uses, matched "
-        f"(the phase that made the last move) or paper (as printed) {_default(d.estimator)}",
+        help="Method 2: its reading of the paper's frame estimate (Fujioka et al., Section "
+        "3.2; docs/methods.md, 'Readings of the paper's estimate'): matched (the phase "
+        "that made the last move), paper (the phase as printed), or a study reading "
+        "named phase[-displacement-achievement][-body], one of "
+        f"{', '.join(ESTIMATORS[2:])} {_default(d.estimator)}",
     )
     run.add_argument(
         "--steps",

@@ -8,6 +8,8 @@ are scored with the project's evaluator and ``<out>/README.md`` is written with 
 figures (PNG) and ``results.json`` beside it. ``--quick``: a small subset (CI).
 ``--bus``: a few settings rerun as a multi-process swarm over Zenoh, shown beside the
 in-process runs (KEYS: comma-separated setting keys, as results.json names them).
+The estimator study (``deploy/estimator_study.py --out <out>/estimators``, run apart: it
+is 1000 runs) is quoted in section 7 when ``<out>/estimators/results.json`` exists.
 Exit status: 0 written; 1 a run failed; 2 bad options; 130 interrupted.
 """
 

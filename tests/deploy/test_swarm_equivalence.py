@@ -26,7 +26,9 @@ CASES = [
     (3, 1, "constant", "matched"),
     (10, 1, "constant", "matched"),
     (10, 2, "achievement-decrease", "matched"),
-    *((3, 2, beta, estimator) for beta in BETA_STRATEGIES for estimator in ESTIMATORS),
+    *((3, 2, beta, estimator) for beta in BETA_STRATEGIES for estimator in ESTIMATORS[:2]),
+    # the estimator study's readings (agents/estimators_study.py): one strategy each
+    *((3, 2, "achievement-decrease", estimator) for estimator in ESTIMATORS[2:]),
 ]
 
 
