@@ -89,7 +89,9 @@ def add_run_options(parser: argparse.ArgumentParser) -> None:
         "3.2; docs/methods.md, 'Readings of the paper's estimate'): matched (the phase "
         "that made the last move), paper (the phase as printed), or a study reading "
         "named phase[-displacement-achievement][-body], one of "
-        f"{', '.join(ESTIMATORS[2:])} {_default(d.estimator)}",
+        f"{', '.join(ESTIMATORS[2:])}; matched-body with --frame-spread 0 comes nearest "
+        "the paper's Section 4.2 (report/estimators) "
+        f"{_default(d.estimator)}",
     )
     run.add_argument(
         "--steps",

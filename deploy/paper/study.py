@@ -19,6 +19,7 @@ from typing import Any
 from deploy.paper.experiments import BETAS, METHOD2_BETA, Entry, Setting
 from deploy.paper.published import PUBLISHED, Published
 from deploy.paper.report import Results, broke_up, first_formed, formed, median_beta, num
+from deploy.paper.runner import band
 
 SEEDS = tuple(range(20))
 FRAMES = {"random": math.pi, "aligned": 0.0}
@@ -94,6 +95,7 @@ def outcome(candidate: Candidate, results: Results) -> Outcome:
             "broke_up": sum(broke_up(r, shape) for r in runs),
             "formed_at_10": sum(formed(r, shape) for r in runs),
             "beta": median_beta(results, e),
+            "median_d": [(band(r.d[j] for r in runs) or (None,))[0] for j in range(len(runs[0].d))],
             "key": e.setting.key,
         }
     ad = per[METHOD2_BETA]
@@ -132,6 +134,33 @@ def beta_rows(outcomes: list[Outcome], paper: Published = PUBLISHED) -> list[str
     return lines
 
 
+def nearness(o: Outcome) -> float:
+    """How near ``o`` comes to the paper's picture: achievement-decrease's share of runs
+    formed by s = 3 and kept, less the other strategies' mean share kept, plus their mean
+    share broken up."""
+    ad = o.per_beta[METHOD2_BETA]
+    others = [v for b, v in o.per_beta.items() if b != METHOD2_BETA]
+    kept = sum(v["formed_by_3_kept"] / v["runs"] for v in others) / len(others)
+    broke = sum(v["broke_up"] / v["runs"] for v in others) / len(others)
+    return ad["formed_by_3_kept"] / ad["runs"] - kept + broke
+
+
+def closest_rows(outcomes: list[Outcome], paper: Published = PUBLISHED) -> str:
+    """Which reading's achievement-* beta rows come closest to Table 3's (the largest
+    factor between ours and the paper's over the ten periods)."""
+
+    def factor(o: Outcome, b: str) -> float:
+        pairs = [(x, y) for x, y in zip(o.per_beta[b]["beta"], paper.beta_row(b).values) if x and y]
+        return max((max(x / y, y / x) for x, y in pairs), default=math.inf)
+
+    parts = []
+    for b in ("achievement-decrease", "achievement-increase"):
+        best = min(outcomes, key=lambda o: factor(o, b))  # noqa: B023 (used at once)
+        parts.append(f"to its {b} row, {best.candidate.label} (within a factor "
+                     f"{num(factor(best, b))} in every period)")  # fmt: skip
+    return "Closest to Table 3: " + "; ".join(parts) + "."
+
+
 def finding(outcomes: list[Outcome]) -> str:
     """The study's result in two sentences."""
     shown = [o for o in outcomes if o.picture]
@@ -139,18 +168,27 @@ def finding(outcomes: list[Outcome]) -> str:
     if shown:
         names = ", ".join(o.candidate.label for o in shown)
         return (
-            f"Of {len(outcomes)} readings of the paper's Method 2 ({seeds} seeds each, fourier1, "
-            f"N = 3), {names} show the paper's picture: achievement-decrease forms and holds "
-            "while the other strategies form, then break up. The others do not."
+            f"Of {len(outcomes)} readings of the paper's Method 2 ({seeds} seeds each, "
+            f"fourier1, N = 3), {names} show the paper's picture: achievement-decrease forms "
+            "and holds while the other strategies form, then break up. The others do not."
         )
-    formers = [o for o in outcomes if all(v["broke_up"] == 0 and v["formed_at_10"] == v["runs"]
-                                          for v in o.per_beta.values())]  # fmt: skip
+    if not outcomes:
+        return "No reading was run."
+    near = max(outcomes, key=nearness)
+    ad = near.per_beta[METHOD2_BETA]
+    others = {b: v for b, v in near.per_beta.items() if b != METHOD2_BETA}
+    broke = sorted(v["broke_up"] for v in others.values())
+    low = [min(d for d in v["median_d"] if d is not None) for v in others.values()]
+    last = [v["median_d"][-1] for v in others.values() if v["median_d"][-1] is not None]
+    steady = sum(all(v["broke_up"] == 0 for v in o.per_beta.values()) for o in outcomes)
     return (
         f"None of {len(outcomes)} readings of the paper's Method 2 ({seeds} seeds each, "
-        "fourier1, N = 3) shows the paper's picture of achievement-decrease holding while "
-        f"the other strategies form and then break up: {len(formers)} of them form under "
-        "every strategy and none breaks up, the rest hold no formation under most "
-        "strategies (achievement-decrease included). So the paper's strategy claim is not "
-        "reproduced here, and which implementation detail gave the paper its breakups "
-        "cannot be told from its text."
+        "fourier1, N = 3) shows the whole picture of its Section 4.2 (in "
+        f"{steady} of them no run of any strategy breaks up). The nearest, "
+        f"{near.candidate.label}, keeps achievement-decrease formed from s = 3 in "
+        f"{ad['formed_by_3_kept']} of {ad['runs']} runs while the median d(s) of the other "
+        f"four falls to {num(min(low))}-{num(max(low))} u and ends at "
+        f"{num(min(last))}-{num(max(last))} u at s = 10, but only {broke[0]} to {broke[-1]} of "
+        f"their {seeds} runs each form (d(s) <= 5 % of the diameter) and then break up, where "
+        "the paper reports each of them breaking down."
     )

@@ -52,6 +52,9 @@ def test_the_papers_picture_is_told_from_the_breakups():
     assert lines[2].endswith("| **yes** |") and lines[3].endswith("| no |")
     assert "matched-body, frames aligned show the paper's picture" in finding([picture, steady])
     assert finding([steady]).startswith("None of 1 readings")
+    text = finding([steady, half])
+    assert "The nearest, matched-body, frames aligned, keeps achievement-decrease" in text
+    assert text.count(". ") == 1  # two sentences
     rows = beta_rows([picture])
     assert rows[2].startswith("| Table 3 (tab:beta), achievement-decrease | 0.02 | 0.004 |")
     assert len(rows) == 2 + 2 * 2 and set(BETAS) >= {"achievement-increase"}
