@@ -556,7 +556,8 @@ def study_section(study: dict) -> list[str]:
         "",
         f"From `{study['command']}` ({study['date']}, commit `{study['commit']}`); its "
         "d(s) curves, and its beta rows beside Table 3, are in "
-        "[estimators/README.md](estimators/README.md).",
+        "[estimators/README.md](estimators/README.md)."
+        + (f" ({study['note']}.)" if study.get("note") else ""),
     ]
     return lines
 
@@ -846,5 +847,6 @@ def compose(plan: Plan, results: Results, ctx: Context, paper: Published = PUBLI
 
 __all__ = [
     "BETAS", "POLYGONS", "Claim", "beta_note", "beta_table", "broke_up", "claims", "compose",
-    "d_table", "paper_cell", "sources_note",
+    "d_table", "first_formed", "median_beta", "paper_cell", "settings_table", "sources_note",
+    "study_claim", "study_section",
 ]  # fmt: skip
