@@ -26,12 +26,16 @@ import math
 import random
 from dataclasses import dataclass
 from itertools import product
+from typing import TYPE_CHECKING
 
 from agents.beta import BetaStrategy, create_beta
 from agents.errors import ConfigError
 from agents.phase import phase
 from agents.shapes import Shape
 from bus.messages import Command, Sensor, Telemetry
+
+if TYPE_CHECKING:  # agents.controllers imports this module
+    from agents.controllers import ControllerConfig
 
 MIN_DIRECTION_LENGTH = 1e-9  # as agents.controllers: no direction below it, no estimate
 
@@ -85,7 +89,9 @@ class ReadingController:
     it is the slow, plain reference for the study's other readings.
     """
 
-    def __init__(self, config, shape: Shape, rng: random.Random, reading: Reading) -> None:
+    def __init__(
+        self, config: ControllerConfig, shape: Shape, rng: random.Random, reading: Reading
+    ) -> None:
         if config.method != 2:
             raise ConfigError(f"ReadingController built with method = {config.method}")
         self.config, self.shape, self.rng, self.reading = config, shape, rng, reading
