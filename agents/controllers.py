@@ -168,7 +168,7 @@ class Method2Controller:
 
 
 
-def _no_params(context: Context, name: str) -> None:
+def no_params(context: Context, name: str) -> None:
     if context.params:
         raise ConfigError(
             f"{name} takes no --controller-param (got {', '.join(sorted(context.params))}): "
@@ -178,13 +178,13 @@ def _no_params(context: Context, name: str) -> None:
 
 def method1(context: Context) -> Method1Controller:
     """The plug-in factory of Method 1 (``agents.controllers:method1``)."""
-    _no_params(context, "method1")
+    no_params(context, "method1")
     return Method1Controller(ControllerConfig.from_run(context.config, 1), context.shape)
 
 
 def method2(context: Context) -> Method2Controller:
     """The plug-in factory of Method 2 (``agents.controllers:method2``), drawing its
     rotations from the agent's own generator."""
-    _no_params(context, "method2")
+    no_params(context, "method2")
     config = ControllerConfig.from_run(context.config, 2)
     return Method2Controller(config, context.shape, context.rng)

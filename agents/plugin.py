@@ -36,6 +36,7 @@ from typing import Any
 from agents.context import Context
 from agents.controllers import agent_rng
 from agents.errors import AgentsError, ObservationError
+from agents.estimators_study import STUDY_ESTIMATORS
 from agents.phase import phase
 from agents.runconfig import RunConfig
 from agents.shapes import Shape, shape_from_spec
@@ -79,8 +80,11 @@ class Plugin:
         return base if factory == DEFAULT_FACTORY else f"{base}:{factory}"
 
 
-def builtin_ref(method: int) -> str:
-    """The plug-in of the paper's Method ``method``."""
+def builtin_ref(method: int, estimator: str = "matched") -> str:
+    """The plug-in of the paper's Method ``method``; a Method 2 whose ``estimator`` is one
+    of the estimator study's readings runs that reading."""
+    if method == 2 and estimator in STUDY_ESTIMATORS:
+        return "agents.estimators_study:method2_reading"
     return f"{BUILTIN_MODULE}:method{method}"
 
 
@@ -172,7 +176,7 @@ def plugin_of(config: RunConfig, local: str | None = None) -> Plugin:
             raise PluginError(
                 f"controller {local!r}: the run has no plug-in, it runs Method {config.method}"
             )
-        return load_plugin(builtin_ref(config.method))
+        return load_plugin(builtin_ref(config.method, config.estimator))
     if local is not None and not _has_factory_name(local):
         factory = split_ref(spec["ref"])[1]  # the recorded factory, in the local copy
         local = local if factory == DEFAULT_FACTORY else f"{local}:{factory}"

@@ -92,9 +92,15 @@ def add_run_options(parser: argparse.ArgumentParser) -> None:
     run.add_argument(
         "--estimator",
         choices=ESTIMATORS,
+        metavar="NAME",
         default=d.estimator,
-        help="Method 2: the predecessor phase its frame estimate uses, matched "
-        f"(the phase that made the last move) or paper (as printed) {_default(d.estimator)}",
+        help="Method 2: its reading of the paper's frame estimate (Fujioka et al., Section "
+        "3.2; docs/methods.md, 'Readings of the paper's estimate'): matched (the phase "
+        "that made the last move), paper (the phase as printed), or a study reading "
+        "named phase[-displacement-achievement][-body], one of "
+        f"{', '.join(ESTIMATORS[2:])}; matched-body with --frame-spread 0 comes nearest "
+        "the paper's Section 4.2 (report/estimators) "
+        f"{_default(d.estimator)}",
     )
     run.add_argument(
         "--controller",
@@ -523,7 +529,8 @@ def run_config(
     try:  # its factory checks its parameters: a bad one stops the run before it starts
         create_controller(config, 0, plugin=plugin)
     except AgentsError as exc:
-        fail(parser, f"--controller {args.controller or builtin_ref(config.method)}: {exc}")
+        ref = args.controller or builtin_ref(config.method, config.estimator)
+        fail(parser, f"--controller {ref}: {exc}")
     return config
 
 

@@ -13,7 +13,7 @@ from conftest import agent_command
 from agents.runconfig import RunConfig
 from bus import keys
 from bus.messages import Sensor, WorldState
-from bus.session import free_tcp_port, spoke_config
+from bus.session import free_tcp_port, guest_config
 from bus.shell import open_when_ready
 
 pytestmark = pytest.mark.processes
@@ -40,7 +40,8 @@ def test_a_forged_far_future_reading_leaves_the_run_whole(tmp_path):
         for i in range(2)
     ]
     try:
-        with open_when_ready(spoke_config(port, mode="client"), 30) as session:
+        # the forger has the guest id: the hub admits its puts as a node's (docs/architecture.md)
+        with open_when_ready(guest_config(port, RUN), 30) as session:
             step = [-1]
             seen = threading.Event()
 

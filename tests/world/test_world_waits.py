@@ -8,7 +8,7 @@ from worldproc import WorldProcs
 from agents.runconfig import RunConfig
 from bus import keys
 from bus.messages import Flushed
-from bus.session import spoke_config
+from bus.session import guest_config
 from bus.shell import open_when_ready
 
 pytestmark = pytest.mark.processes
@@ -26,7 +26,7 @@ def test_a_recorder_whose_flushed_step_stands_still_fails_the_run(tmp_path):
     cfg = RunConfig(run_id="stuck", n_agents=2, steps=10**6)
     p = WorldProcs(tmp_path, cfg, "--recorder-timeout", "2", "--recorder-lead", "10")
     try:
-        with open_when_ready(spoke_config(p.port), 10.0) as session:
+        with open_when_ready(guest_config(p.port, cfg.run_id), 10.0) as session:  # admitted as a node
             token = session.liveliness().declare_token(keys.recorder_token(cfg.run_id))
             p.start_agents()
             # the world starts at the recorder's first report; as a recorder does, repeat
