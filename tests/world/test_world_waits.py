@@ -26,7 +26,7 @@ def test_a_recorder_whose_flushed_step_stands_still_fails_the_run(tmp_path):
     cfg = RunConfig(run_id="stuck", n_agents=2, steps=10**6)
     p = WorldProcs(tmp_path, cfg, "--recorder-timeout", "2", "--recorder-lead", "10")
     try:
-        with open_when_ready(guest_config(p.port, cfg.run_id), 10.0) as session:  # admitted as a node
+        with open_when_ready(guest_config(p.port, cfg.run_id), 10.0) as session:  # a node
             token = session.liveliness().declare_token(keys.recorder_token(cfg.run_id))
             p.start_agents()
             # the world starts at the recorder's first report; as a recorder does, repeat
