@@ -16,6 +16,7 @@ import math
 import random
 from dataclasses import dataclass, field
 
+from agents.angles import wrap
 from agents.beta import BetaStrategy, create_beta
 from agents.context import Context
 from agents.errors import ConfigError, ObservationError
@@ -38,12 +39,6 @@ MIN_DIRECTION_LENGTH = 1e-9
 # always carried them, so that both methods' telemetry has one layout).
 METHOD1_TELEMETRY = {"c": None, "c_est": None, "achievement": None, "beta": None, "rotated": False}
 Vec = tuple[float, float]
-
-
-def wrap(angle: float) -> float:
-    """The angle mapped into [-pi, pi)."""
-    wrapped = (angle + math.pi) % (2.0 * math.pi) - math.pi
-    return -math.pi if wrapped >= math.pi else wrapped
 
 
 @dataclass(frozen=True)

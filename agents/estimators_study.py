@@ -27,9 +27,10 @@ import random
 from dataclasses import dataclass
 from itertools import product
 
+from agents.angles import wrap
 from agents.beta import BetaStrategy, create_beta
 from agents.context import Context
-from agents.controllers import MIN_DIRECTION_LENGTH, ControllerConfig, no_params, wrap
+from agents.controllers import MIN_DIRECTION_LENGTH, ControllerConfig, no_params
 from agents.errors import ConfigError
 from agents.phase import phase
 from agents.shapes import Shape

@@ -13,6 +13,12 @@ from typing import ClassVar
 from bus.errors import BusError
 
 
+def signal_status(signum: int | None) -> int:
+    """The shell's exit status of a process stopped by ``signum`` (SIGINT if None): 130 for
+    SIGINT, 143 SIGTERM, 129 SIGHUP, 141 SIGPIPE. Every node and tool exits with it."""
+    return 128 + int(signum or signal.SIGINT)
+
+
 class StopFlag:
     """A threading.Event that SIGINT and SIGTERM set (install in the main thread).
 
@@ -64,4 +70,4 @@ class Stopped(BusError):
     @property
     def exit_status(self) -> int:
         """128 + the signal, as a shell reports a process it stopped (130, 143)."""
-        return 128 + (self.signal or signal.SIGINT)
+        return signal_status(self.signal)

@@ -12,11 +12,12 @@ import sys
 from pathlib import Path
 
 from agents.runconfig import RunConfig
+from bus.stopflag import signal_status
 from deploy import summary as report_lines
 from deploy.evaluation import EvaluationSkipped, quick_scores  # numba: inside, when asked
 from deploy.logevents import log_events
 from deploy.signals import SignalFlag, interrupting
-from deploy.summary import RunReport, outcome, signal_status
+from deploy.summary import RunReport, outcome
 from deploy.swarm import SwarmResult, log_is_complete, log_written
 
 

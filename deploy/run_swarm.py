@@ -29,6 +29,7 @@ from bus.cli import OneLineErrors  # noqa: E402
 from bus.errors import BusError  # noqa: E402
 from bus.links import LinkTable, parse_per_agent  # noqa: E402
 from bus.session import check_endpoint, local_connect_endpoint  # noqa: E402
+from bus.stopflag import signal_status  # noqa: E402
 from deploy.options import (  # noqa: E402
     RUNS_DIR,
     add_output_options,
@@ -42,7 +43,6 @@ from deploy.output import threaded_output  # noqa: E402
 from deploy.report import report_inproc, report_swarm, say  # noqa: E402
 from deploy.runid import RunIdError, default_run_id, reserve, reserve_default  # noqa: E402
 from deploy.secure import add_profile_options, check_secure_dir  # noqa: E402
-from deploy.summary import signal_status  # noqa: E402
 from deploy.swarm import SwarmOptions, run_swarm  # noqa: E402
 from recorder.resume import cannot_write  # noqa: E402
 from recorder.view import LiveView, ViewError, add_view_option, check_view_port  # noqa: E402

@@ -15,6 +15,7 @@ from typing import Any
 
 from agents.runconfig import RunConfig
 from bus.links import LinkTable
+from bus.stopflag import signal_status
 
 FORMED = 0.05  # d below 5 % of the formed shape's size: the rovers trace the shape
 STILL_FALLING = 0.10  # d fell by more than 10 % in the last period: more steps would help
@@ -48,11 +49,6 @@ class RunReport:
     died: dict[str, int] = field(default_factory=dict)  # processes that died mid-run
     restarts: dict[str, int] = field(default_factory=dict)
     drops: dict[str, dict[str, int]] = field(default_factory=dict)  # "agents"/"recorder" counts
-
-
-def signal_status(signum: int) -> int:
-    """The shell's exit status for a stop by ``signum``: 130 SIGINT, 143 SIGTERM, 129 SIGHUP."""
-    return 128 + int(signum)
 
 
 def describe_exit(code: int | None) -> str:

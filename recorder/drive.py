@@ -44,7 +44,7 @@ from bus.errors import MessageError
 from bus.messages import Command, Sensor, Telemetry
 from bus.session import SPOKE_RUNTIME, BusConfig, free_tcp_port, local_connect_endpoint
 from bus.shell import log, open_bus, reliable_publisher
-from bus.stopflag import StopFlag, Stopped
+from bus.stopflag import StopFlag, Stopped, signal_status
 from recorder.errors import RecorderError
 from recorder.log import LogMessage, LogWriter, read_log
 
@@ -515,7 +515,7 @@ def drive(cfg: DriveConfig, stop: StopFlag) -> int:
     report(distances(old, new, cfg.config.period), len(old.keys() - new.keys()),
            len(new.keys() - old.keys()))  # fmt: skip
     if stop.is_set():
-        return 128 + (stop.signal or 2)
+        return signal_status(stop.signal)
     if unanswered:
         agent, k = unanswered[0]
         log(NAME, f"{len(unanswered)} fresh readings got no answer within {ANSWER_TIMEOUT:g} s "

@@ -24,6 +24,7 @@ import io
 import json
 import math
 import os
+import signal
 import sys
 import tempfile
 import textwrap
@@ -33,6 +34,7 @@ from pathlib import Path
 
 from tqdm import tqdm
 
+from bus.stopflag import signal_status
 from recorder.errors import LogError, RecorderError
 from recorder.log import read_log, real_path
 from recorder.metric import (
@@ -47,7 +49,7 @@ from recorder.similarity import BUDGET_CELLS
 
 EXIT_ERROR = 2
 EXIT_INTERRUPTED = 130
-EXIT_BROKEN_PIPE = 128 + 13  # SIGPIPE
+EXIT_BROKEN_PIPE = signal_status(signal.SIGPIPE)
 COLUMNS = ("period", "d", "e", "theta", "x_t", "y_t")
 FIGURE_FORMATS = ("png", "pdf", "svg")  # what matplotlib's Agg canvas writes by itself
 

@@ -38,7 +38,7 @@ from bus.cli import OneLineErrors, add_bus_options, bus_config  # noqa: E402
 from bus.errors import BusError  # noqa: E402
 from bus.session import BusConfig, describe  # noqa: E402
 from bus.shell import log, open_bus, reliable_publisher  # noqa: E402
-from bus.stopflag import Stopped  # noqa: E402
+from bus.stopflag import Stopped, signal_status  # noqa: E402
 from recorder.drain import in_flight  # noqa: E402
 from recorder.drive import drive, parse_drive  # noqa: E402
 from recorder.errors import RecorderError  # noqa: E402
@@ -285,7 +285,7 @@ def run(cfg: ReplayConfig, stop: StopFlag) -> int:
         NAME, f"published {total} messages in {seconds:.3f} s ({rate:.0f} msg/s), {passes} pass(es)"
     )
     if stop.is_set():
-        return 128 + (stop.signal or 2)
+        return signal_status(stop.signal)
     return 0
 
 

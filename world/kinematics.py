@@ -31,6 +31,7 @@ import math
 from dataclasses import dataclass
 
 from agents import runconfig
+from agents.angles import wrap
 from world.errors import WorldError
 
 KINEMATICS = runconfig.KINEMATICS
@@ -60,11 +61,6 @@ class Limits:
 
 def _clamp(value: float, low: float, high: float) -> float:
     return low if value < low else high if value > high else value
-
-
-def wrap(angle: float) -> float:
-    """The angle in [-pi, pi)."""
-    return (angle + math.pi) % (2.0 * math.pi) - math.pi
 
 
 def track(

@@ -24,7 +24,6 @@ from __future__ import annotations
 import json
 import math
 import os
-import signal
 import sys
 import threading
 import time
@@ -40,7 +39,7 @@ from bus.messages import CmdVel, Command, Event, Flushed
 from bus.session import GUEST, BusConfig, Guard, node_zid, open_session
 from bus.shell import log, reliable_publisher
 from bus.signing import Signer, secret_from_env
-from bus.stopflag import StopFlag
+from bus.stopflag import StopFlag, signal_status
 from world.engine import StepEngine
 from world.realtime import RealtimeClock
 from world.robots import RobotPoses, early_velocity
@@ -78,7 +77,7 @@ def exit_status(outcome: str, signum: int | None) -> int:
     if outcome == "complete":
         return EXIT_COMPLETE
     if outcome == "stopped":
-        return 128 + (signum or signal.SIGINT)
+        return signal_status(signum)
     if outcome in ("recorder-lost", "all-agents-lost"):
         return EXIT_FAILED
     return EXIT_BUS

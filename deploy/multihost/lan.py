@@ -31,6 +31,7 @@ from agents.runconfig import RunConfig
 from bus.cli import plain_doc
 from bus.session import HUB_RUNTIME, SPOKE_RUNTIME
 from bus.signing import SECRET_ENV, new_secret
+from bus.stopflag import signal_status
 from deploy.children import spawn
 
 PREFIX = 24  # every host's address is in one /24
@@ -80,7 +81,7 @@ def check_hosts(hosts: Mapping[str, str]) -> None:
 
 
 def _exit_on_term(signum: int, _frame: object) -> None:
-    raise SystemExit(128 + signum)
+    raise SystemExit(signal_status(signum))
 
 
 class Lan:

@@ -40,6 +40,7 @@ from typing import Any
 import numpy as np
 from rosbags.typesys import Stores, get_typestore
 
+from agents.angles import wrap
 from bus import keys
 from bus.callbacks import direct
 from bus.cli import add_bus_options, bus_config, plain_doc
@@ -84,11 +85,6 @@ class Transform:
         c, s = math.cos(self.theta), math.sin(self.theta)
         dx, dy = x - self.x, y - self.y
         return c * dx + s * dy, -s * dx + c * dy, wrap(phi - self.theta)
-
-
-def wrap(angle: float) -> float:
-    """The angle in [-pi, pi)."""
-    return (angle + math.pi) % (2.0 * math.pi) - math.pi
 
 
 def yaw(qx: float, qy: float, qz: float, qw: float) -> float:

@@ -30,6 +30,7 @@ import threading
 import time
 from dataclasses import dataclass
 
+from agents.angles import wrap
 from bus import keys
 from bus.callbacks import direct
 from bus.cli import add_bus_options, bus_config, plain_doc
@@ -37,7 +38,7 @@ from bus.messages import CmdVel, Pose
 from bus.session import BusConfig
 from bus.shell import log, open_when_ready, reliable_publisher
 from bus.stopflag import StopFlag
-from deploy.robot.ros2_bridge import odometry_cdr, twist_of_cdr, wrap
+from deploy.robot.ros2_bridge import odometry_cdr, twist_of_cdr
 
 PHYSICS_HZ = 200.0
 MAX_SPEED, MAX_TURN_RATE = 0.22, 2.84  # TurtleBot3 Burger

@@ -3,13 +3,13 @@ import math
 import numpy as np
 import pytest
 
+from agents.angles import wrap
 from agents.beta import create_beta
 from agents.controllers import (
     ControllerConfig,
     Method1Controller,
     Method2Controller,
     agent_rng,
-    wrap,
 )
 from agents.errors import ConfigError, ObservationError
 from agents.phase import initial_phase, phase
@@ -116,6 +116,9 @@ def test_beta_strategies_follow_the_table():
 
 def test_wrap_maps_into_half_open_interval():
     assert wrap(math.pi) == -math.pi
+    below = math.nextafter(-math.pi, -4.0)  # (below + pi) % 2 pi - pi rounds to +pi
+    assert (below + math.pi) % (2.0 * math.pi) - math.pi == math.pi
+    assert wrap(below) == -math.pi
     assert wrap(-math.pi) == -math.pi
     assert wrap(3 * math.pi / 2) == pytest.approx(-math.pi / 2)
     assert wrap(0.25) == 0.25

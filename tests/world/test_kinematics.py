@@ -11,6 +11,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from mcap.reader import make_reader
 
+from agents.angles import wrap
 from agents.runconfig import WIRE_OPTIONAL, RunConfig, RunConfigError
 from bus.links import LinkTable
 from bus.messages import Command
@@ -19,7 +20,7 @@ from recorder.log import read_log
 from recorder.metric import evaluate_log
 from world.engine import StepEngine
 from world.errors import WorldError
-from world.kinematics import Limits, step, step_reference, track, wrap
+from world.kinematics import Limits, step, step_reference, track
 
 FUZZ = settings(max_examples=FUZZ_EXAMPLES, deadline=None)
 EPS = 1e-12
