@@ -1,6 +1,7 @@
 """Speed and quality of the offline evaluator (recorder.frechet, recorder.similarity).
 
     pip install -e ".[bench]"                       # similaritymeasures, the baseline
+                                                    # (without it parts 1 and 2 are skipped)
     python benchmarks/bench_evaluator.py            # the full run: several minutes
     python benchmarks/bench_evaluator.py --quick    # a smoke check: a reduced baseline
 
@@ -401,7 +402,7 @@ def bench_quality(workdir: Path, quick: bool) -> list[Bar]:
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(
         description=__doc__.splitlines()[0],
-        epilog=f"Needs the bench extra (similaritymeasures): {INSTALL}",
+        epilog=f"Parts 1 and 2 need the bench extra (similaritymeasures): {INSTALL}",
     )
     parser.add_argument("--quick", action="store_true", help="a reduced GA baseline (10 x 10)")
     parser.add_argument(
@@ -417,13 +418,12 @@ def main(argv: list[str] | None = None) -> int:
     if {"1", "2"} - skip:
         try:
             similaritymeasures()
-        except ImportError:
+        except ImportError:  # a Quick-start install: say what is missing, run the rest
             print(
-                f"bench_evaluator: parts 1 and 2 need similaritymeasures: {INSTALL} "
-                "(or --skip 1,2)",
-                file=sys.stderr,
+                f"bench_evaluator: parts 1 and 2 skipped: they need similaritymeasures, "
+                f"the baseline: {INSTALL}"
             )
-            return 2
+            skip |= {"1", "2"}
     bars: list[Bar] = []
     with tempfile.TemporaryDirectory() as tmp:
         workdir = Path(tmp)

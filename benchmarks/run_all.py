@@ -56,6 +56,7 @@ class ScriptRun:
     cpu: float = 0.0
     output: str = ""
     errors: str = ""
+    load: float = 0.0  # the 1-minute load average when it started
     figures: list[dict] = field(default_factory=list)
 
 
@@ -96,6 +97,7 @@ def run_script(path: Path, quick: bool) -> ScriptRun:
     with tempfile.TemporaryDirectory(prefix="bench-") as tmp:
         figures = Path(tmp) / "figures.jsonl"
         env = {**os.environ, "BENCH_FIGURES": str(figures)}
+        run.load = os.getloadavg()[0]
         cpu0, wall0 = _children_cpu(), time.perf_counter()
         try:
             done = subprocess.run(
@@ -163,6 +165,12 @@ def compose(runs: list[ScriptRun], quick: bool, host: str, revision: str, date: 
         "ratios (figure and baseline measured in the same run) rather than the absolute "
         "figures."
     )
+    if runs:
+        loads = [r.load for r in runs]
+        out.append(
+            f"- load average (1 min) when each script started: {min(loads):.1f} to "
+            f"{max(loads):.1f} on {os.cpu_count()} cores (the table below gives each)"
+        )
     if quick:
         out.append("- **a `--quick` smoke run: reduced sizes, not the project's figures.**")
     failed = [r.name for r in runs if r.status != 0]
@@ -173,13 +181,13 @@ def compose(runs: list[ScriptRun], quick: bool, host: str, revision: str, date: 
         out.append("")
         out.extend(figure_rows(runs))
         out.append("")
-    out.append("| script | what it measures | arguments | exit | wall s | CPU s |")
-    out.append("|---|---|---|---|---|---|")
+    out.append("| script | what it measures | arguments | exit | wall s | CPU s | load at start |")
+    out.append("|---|---|---|---|---|---|---|")
     for r in runs:
         status = "timed out" if r.status is None else str(r.status)
         out.append(
             f"| [{r.name}](#{_anchor(r.name)}) | {r.summary} | `{' '.join(r.args) or '-'}` | "
-            f"{status} | {r.wall:.0f} | {r.cpu:.0f} |"
+            f"{status} | {r.wall:.0f} | {r.cpu:.0f} | {r.load:.1f} |"
         )
     out.append("")
     for r in runs:

@@ -16,6 +16,7 @@ import json
 import signal
 import threading
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -90,12 +91,13 @@ def run_inproc(
     progress: bool = False,
     viewing: bool = True,
     live: LiveView | None = None,
+    watch: Callable[[str, int, bytes], None] | None = None,
 ) -> RunSummary:
     """Run ``config`` for ``config.steps`` steps and write its log to ``out``.
 
     ``model`` replaces the initial world of ``config`` (e.g. a rotated one). ``viewing``:
     the log has the Foxglove viewing channels (``recorder.foxglove``), also served on
-    ``live`` if given.
+    ``live`` if given. ``watch`` is called with each message written (``LogWriter``).
     """
     start = time.perf_counter()
     clock = time.perf_counter
@@ -117,7 +119,7 @@ def run_inproc(
     interrupted = False
     step_seconds: list[float] = []
     views = Tap(ViewBuilder(config), live) if viewing or live is not None else None
-    with LogWriter(out, config, views=views) as log, _StopRequests() as stop:
+    with LogWriter(out, config, views=views, watch=watch) as log, _StopRequests() as stop:
         log.write(keys.world_run(run), 0, config.encode())  # as the world publishes it
         log.write(event_key, 0, Event(kind="run-start", k=0, detail="inproc").encode())
         bar = tqdm(total=config.steps, disable=not progress, unit="step", mininterval=0.5)

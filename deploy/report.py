@@ -57,7 +57,7 @@ def report_swarm(args, config: RunConfig, result: SwarmResult, stop: SignalFlag)
     return code
 
 
-def print_report(args, report: RunReport, extra: str, stop: SignalFlag) -> int:
+def print_report(args, report: RunReport, extra: str, stop: SignalFlag, tap=None) -> int:
     result = outcome(report)
     world = report.world or {}
     if report.signal is not None:
@@ -74,13 +74,14 @@ def print_report(args, report: RunReport, extra: str, stop: SignalFlag) -> int:
     if report.restarts:
         say(f"restarted: {', '.join(f'{n} {c}x' for n, c in sorted(report.restarts.items()))}")
     if result.status == 0 and not args.no_eval:
-        evaluate(args, Path(report.log), stop)
+        evaluate(args, Path(report.log), stop, tap)
         if stop.signal is not None:
             return signal_status(stop.signal)
     return result.status
 
 
-def evaluate(args, path: Path, stop: SignalFlag) -> None:
+def evaluate(args, path: Path, stop: SignalFlag, tap=None) -> None:
+    """The d(s) lines; ``tap``: a ``deploy.evaluation.SummaryTap`` that watched the run."""
     from deploy.evaluation import EvaluationSkipped, quick_scores  # numba: only when asked
 
     try:
@@ -89,6 +90,8 @@ def evaluate(args, path: Path, stop: SignalFlag) -> None:
             plot=args.plot,
             note=lambda text: say(text, file=sys.stderr),
             stopped=lambda: stop.signal is not None,
+            tap=tap,
+            progress=not args.no_progress,
         )
     except EvaluationSkipped as exc:
         say(str(exc))
@@ -122,8 +125,11 @@ def drops(events) -> dict[str, dict[str, int]]:
     return drops
 
 
-def report_inproc(args, config: RunConfig, out: Path, summary, stop: SignalFlag) -> int:
-    """The summary of an in-process run (``summary``: run_inproc's, None if it raised)."""
+def report_inproc(
+    args, config: RunConfig, out: Path, summary, stop: SignalFlag, tap=None
+) -> int:
+    """The summary of an in-process run (``summary``: run_inproc's, None if it raised;
+    ``tap``: the ``deploy.evaluation.SummaryTap`` that watched it)."""
     events = log_events(out, config.run_id)
     world = getattr(summary, "summary", None) or world_summary(events)
     if summary is not None:  # the log holds no wall times (it is deterministic): add ours
@@ -142,4 +148,4 @@ def report_inproc(args, config: RunConfig, out: Path, summary, stop: SignalFlag)
     seconds = world.get("run_seconds") if world else None
     if summary is not None and isinstance(seconds, (int, float)) and seconds > 0:
         extra = f", {summary.agent_steps / seconds:,.0f} agent-steps/s"
-    return print_report(args, report, extra, stop)
+    return print_report(args, report, extra, stop, tap)

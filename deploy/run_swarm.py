@@ -187,12 +187,19 @@ def _inproc(args: argparse.Namespace, config, out: Path, stop: SignalFlag) -> in
 
     previous = {s: signal.signal(s, interrupt) for s in (signal.SIGINT, signal.SIGTERM)}
     summary = None
+    tap = None
+    if not args.no_eval and args.plot is None:  # the summary's periods, scored as they come
+        from deploy.evaluation import SummaryTap
+
+        tap = SummaryTap(config)
     with SignalsSeen() as seen, contextlib.ExitStack() as viewing:  # run_inproc: its own flag
         try:
             live = None if args.view is None else viewing.enter_context(LiveView(args.view))
             if live is not None:
                 say(f"serving /scene, /events and /metrics on {live.url}")
-            summary = run_inproc(config, out, progress=not args.no_progress, live=live)
+            summary = run_inproc(
+                config, out, progress=not args.no_progress, live=live, watch=tap
+            )
         except KeyboardInterrupt:
             pass
         finally:
@@ -201,7 +208,7 @@ def _inproc(args: argparse.Namespace, config, out: Path, stop: SignalFlag) -> in
         stop.handler(signum, None)
     if stop.signal is None and (summary is None or getattr(summary, "interrupted", False)):
         stop.signal = signal.SIGINT  # interrupted, by what this process could not see
-    return report_inproc(args, config, out, summary, stop)
+    return report_inproc(args, config, out, summary, stop, tap)
 
 
 if __name__ == "__main__":

@@ -58,11 +58,18 @@ class LogWriter:
     """Writes one run's MCAP log; use as a context manager (``finish`` on exit)."""
 
     def __init__(
-        self, path: str | Path, config: RunConfig, *, exclusive: bool = False, views: Views = None
+        self,
+        path: str | Path,
+        config: RunConfig,
+        *,
+        exclusive: bool = False,
+        views: Views = None,
+        watch: Callable[[str, int, bytes], None] | None = None,
     ) -> None:
         """Start the log at ``path``; ``exclusive``: refuse (FileExistsError) a file that exists.
         ``views`` (a ``recorder.foxglove.ViewBuilder`` or ``recorder.view.Tap``) makes the
-        viewing channels from every message written; None: the log has none."""
+        viewing channels from every message written; None: the log has none. ``watch`` is
+        called with (topic, log time, payload) of every message written (not the views)."""
         self.path = Path(path)
         self.path.parent.mkdir(parents=True, exist_ok=True)
         self._closed = True  # until the file is open: close() has nothing to finish
@@ -75,6 +82,7 @@ class LogWriter:
             self._channels: dict[str, int] = {}
             self._sequence: dict[int, int] = {}
             self._views = views
+            self._watch = watch
             self._schemas: dict[str, int] = {}
         except BaseException:  # a half-started log: the file is closed, never left open
             self._file.close()
@@ -100,6 +108,8 @@ class LogWriter:
         publish = log_time if publish_time is None else publish_time
         self._writer.add_message(channel, log_time, payload, publish, sequence)
         self.count += 1
+        if self._watch is not None:
+            self._watch(topic, log_time, payload)
         if self._views is not None:
             for view in self._views.take(topic, log_time, payload):
                 self._write_view(view)

@@ -1,0 +1,142 @@
+"""What the end-of-run summary's d(s) adds to a run, and the first evaluation against the second.
+
+    python benchmarks/bench_summary.py            # in-process and swarm, N = 30, 3000 steps
+    python benchmarks/bench_summary.py --quick    # 1000 steps, one pair each
+    python benchmarks/bench_summary.py --cases inproc,first
+
+``inproc`` and ``swarm``: ``deploy/run_swarm.py`` (Method 2, achievement-decrease, whole
+process: start-up, run, log, summary) with the summary's d(s) and with ``--no-eval``, in
+back-to-back pairs (the order alternating), numba's cache warm; the ratio with / without
+of each pair and their median. Bars: at most 1.25 for in-process and 1.10 for the swarm.
+``first``: ``python -m recorder.evaluate`` on a 30-agent, 1000-step log in a fresh
+process with an empty cache directory (``NUMBA_CACHE_DIR``, and the numba cache that the
+install made, if any, left as it is), then again in a fresh process; the ratio first /
+second. Bar: at most 1.5.
+A missed bar is a figure (a loaded machine misses it now and then): the exit status is 1
+only if a run fails, or with --strict.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import statistics
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+from results import record
+
+ROOT = Path(__file__).resolve().parents[1]
+BARS = {"inproc": 1.25, "swarm": 1.10, "first": 1.5}
+
+
+def timed(cmd: list[str], env: dict[str, str] | None = None) -> float:
+    """Wall seconds of ``cmd``; RuntimeError naming its exit status and stderr if it fails."""
+    start = time.perf_counter()
+    done = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True, env=env)
+    seconds = time.perf_counter() - start
+    if done.returncode != 0:
+        raise RuntimeError(f"{' '.join(cmd[1:])}: exit {done.returncode}: {done.stderr[-800:]}")
+    return seconds
+
+
+def run_cmd(folder: Path, name: str, inproc: bool, steps: int, evaluate: bool) -> list[str]:
+    cmd = [sys.executable, str(ROOT / "deploy" / "run_swarm.py"), "--agents", "30"]
+    cmd += ["--steps", str(steps), "--method", "2", "--beta", "achievement-decrease"]
+    cmd += ["--no-progress", "--out", str(folder / f"{name}.mcap")]
+    return cmd + (["--inproc"] if inproc else []) + ([] if evaluate else ["--no-eval"])
+
+
+def summary_cost(case: str, folder: Path, steps: int, pairs: int) -> float:
+    """The median ratio (with d(s)) / (--no-eval) over ``pairs`` back-to-back pairs."""
+    inproc = case == "inproc"
+    timed(run_cmd(folder, f"{case}-warm", inproc, 300, True))  # numba's cache in place
+    ratios = []
+    print(f"{case}: N = 30, {steps} steps, Method 2, whole process; load {os.getloadavg()[0]:.1f}")
+    for j in range(pairs):
+        order = (True, False) if j % 2 == 0 else (False, True)
+        seconds = {
+            e: timed(run_cmd(folder, f"{case}-{j}-{int(e)}", inproc, steps, e)) for e in order
+        }
+        ratios.append(seconds[True] / seconds[False])
+        print(
+            f"  pair {j + 1}: {seconds[True]:.2f} s with d(s), {seconds[False]:.2f} s without: "
+            f"{ratios[-1]:.2f}x (load {os.getloadavg()[0]:.1f})"
+        )
+    ratio = statistics.median(ratios)
+    record(
+        f"{case} run with d(s), N = 30, {steps} steps",
+        ratio,
+        "x the run without",
+        baseline="the bar",
+        baseline_value=BARS[case],
+    )
+    print(
+        f"  median {ratio:.2f}x ({'ok' if ratio <= BARS[case] else 'OVER'} the bar of "
+        f"{BARS[case]:.2f}x)"
+    )
+    return ratio
+
+
+def first_evaluation(folder: Path) -> float:
+    """First / second ``recorder.evaluate`` of a 1000-step, 30-agent log, fresh processes."""
+    log = folder / "first.mcap"
+    timed(run_cmd(folder, "first", True, 1000, False))
+    cache = Path(tempfile.mkdtemp(prefix="numba-cache-", dir=folder))
+    env = {**os.environ, "NUMBA_CACHE_DIR": str(cache)}
+    cmd = [sys.executable, "-m", "recorder.evaluate", str(log)]
+    print(
+        f"first: python -m recorder.evaluate on N = 30, 1000 steps; load {os.getloadavg()[0]:.1f}"
+    )
+    first = timed(cmd, env)
+    second = timed(cmd, env)
+    ratio = first / second
+    record(
+        "first evaluation after install", first, "s", baseline="the second", baseline_value=second
+    )
+    print(
+        f"  first {first:.2f} s, second {second:.2f} s: {ratio:.2f}x "
+        f"({'ok' if ratio <= BARS['first'] else 'OVER'} the bar of {BARS['first']}x)"
+    )
+    return ratio
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--quick", action="store_true", help="1000 steps, one pair a case")
+    parser.add_argument("--steps", type=int, default=3000, help="steps a run (default 3000)")
+    parser.add_argument("--pairs", type=int, default=3, help="pairs a case (default 3)")
+    parser.add_argument(
+        "--cases", default="inproc,swarm,first", help="inproc, swarm, first (default: all)"
+    )
+    parser.add_argument("--strict", action="store_true", help="exit 1 when a bar is missed")
+    args = parser.parse_args(argv)
+    cases = [c for c in args.cases.split(",") if c]
+    unknown = set(cases) - set(BARS)
+    if unknown:
+        parser.error(f"--cases: unknown {', '.join(sorted(unknown))}; there are {', '.join(BARS)}")
+    steps, pairs = (1000, 1) if args.quick else (args.steps, args.pairs)
+    missed = []
+    with tempfile.TemporaryDirectory(prefix="bench-summary-") as tmp:
+        folder = Path(tmp)
+        try:
+            for case in cases:
+                if case == "first":
+                    ratio = first_evaluation(folder)
+                else:
+                    ratio = summary_cost(case, folder, steps, pairs)
+                if ratio > BARS[case]:
+                    missed.append(case)
+        except RuntimeError as exc:
+            print(f"failed: {exc}", file=sys.stderr)
+            return 1
+    if missed and not args.strict:
+        print("(a bar missed on a loaded machine is a figure: run again, or --strict)")
+    return 1 if missed and args.strict else 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,90 @@
+"""The summary's d(s) (deploy.evaluation): the periods it shows, scored from the messages
+of those periods only (handed over by an in-process run, or picked from the log's bytes),
+equal the whole log's scores of those periods (recorder.metric.evaluate_log), bit for bit."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+
+from bus import keys
+from bus.messages import Telemetry, WorldState
+from bus.runconfig import RunConfig
+from deploy.evaluation import (
+    SummaryTap,
+    peek_step,
+    quick_scores,
+    shown_periods,
+    summary_messages,
+)
+from deploy.inproc import run_inproc
+from recorder.log import LogWriter, read_log
+from recorder.metric import evaluate_log
+
+
+def _config(**kw) -> RunConfig:
+    base = dict(run_id="ev", n_agents=4, method=2, beta="achievement-decrease", steps=450)
+    return RunConfig(**{**base, **kw})
+
+
+def _expected(path: Path) -> list[tuple[int, float]]:
+    scores = evaluate_log(read_log(path), workers=1).scores
+    chosen = sorted({0, len(scores) - 2, len(scores) - 1} - {-1})
+    return [(scores[j].period, scores[j].d) for j in chosen]
+
+
+def test_peek_step_reads_k_of_the_bus_messages_and_nothing_else():
+    for k in (0, 5, 127, 128, 255, 256, 65535, 65536, 2**32, 10**12):
+        tel = Telemetry(k=k, tau=0.25, c=0.0, c_est=0.0).encode()
+        assert peek_step(tel) == k
+    state = WorldState(300, 3.0, ((0.0, 1.0),), (0.0,), (True,), (-1,)).encode()
+    assert peek_step(state) == 300
+    for other in (b"", b"\x81\xa1x\x01", b"\x81\xa1k\xa1a", b"\x92\x01\x02", b"\x81\xa1k\xcd\x01"):
+        assert peek_step(other) is None
+
+
+def test_shown_periods_are_the_first_and_last_two_complete_ones():
+    assert shown_periods(range(451), 100, 450) == [1, 3, 4]
+    assert shown_periods(range(100), 100, 450) == [1]
+    assert shown_periods(range(99), 100, 450) == []
+    gap = [k for k in range(451) if k != 350]  # period 4 incomplete
+    assert shown_periods(gap, 100, 450) == [1, 2, 3]
+    assert shown_periods([*range(300), 10_000], 100, 450) == [1, 2, 3]  # beyond the run
+
+
+def test_the_tap_of_an_in_process_run_gives_the_whole_logs_scores(tmp_path):
+    config = _config()
+    tap = SummaryTap(config)
+    run_inproc(config, tmp_path / "run.mcap", watch=tap, viewing=False)
+    assert tap.usable() and tap.first is not None
+    notes: list[str] = []
+    scores = quick_scores(tmp_path / "run.mcap", tap=tap, note=notes.append)
+    assert list(scores.periods) == _expected(tmp_path / "run.mcap")
+    assert notes == ["d(s): scoring periods 3, 4 (--no-eval skips this)"]  # 1 done while it ran
+    file_only = quick_scores(tmp_path / "run.mcap", note=notes.append)
+    assert file_only.periods == scores.periods
+
+
+def test_a_log_with_a_missing_telemetry_message_is_scored_as_a_whole(tmp_path):
+    config = _config(steps=450)
+    run_inproc(config, tmp_path / "run.mcap", viewing=False)
+    log = read_log(tmp_path / "run.mcap")
+    dropped = keys.telemetry(config.run_id, 2)
+    cut = tmp_path / "cut.mcap"
+    with LogWriter(cut, config) as out:
+        for m in log.messages:
+            if not (m.topic == dropped and peek_step(m.data) in (150, 320)):  # periods 2, 4
+                out.write(m.topic, m.log_time, m.data)
+    kept = summary_messages(read_log(cut).messages, config)
+    assert kept is not None and kept[1] == [1, 3, 4]  # 4 lacks a report: the whole log
+    assert list(quick_scores(cut, note=lambda _t: None).periods) == _expected(cut)
+
+
+@pytest.mark.parametrize("steps", [99, 150])
+def test_short_runs(tmp_path, steps):
+    config = _config(steps=steps, n_agents=3)
+    tap = SummaryTap(config)
+    run_inproc(config, tmp_path / "run.mcap", watch=tap, viewing=False)
+    scores = quick_scores(tmp_path / "run.mcap", tap=tap, note=lambda _t: None)
+    assert list(scores.periods) == _expected(tmp_path / "run.mcap")
