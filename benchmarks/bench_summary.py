@@ -8,10 +8,11 @@
 process: start-up, run, log, summary) with the summary's d(s) and with ``--no-eval``, in
 back-to-back pairs (the order alternating), numba's cache warm; the ratio with / without
 of each pair and their median. Bars: at most 1.25 for in-process and 1.10 for the swarm.
-``first``: ``python -m recorder.evaluate`` on a 30-agent, 1000-step log in a fresh
-process with an empty cache directory (``NUMBA_CACHE_DIR``, and the numba cache that the
-install made, if any, left as it is), then again in a fresh process; the ratio first /
-second. Bar: at most 1.5.
+``first``: the README's install (``pip install -e ".[test]"``) on a fresh clone of HEAD
+(committed work only), then ``python -m recorder.evaluate`` on a 30-agent, 1000-step log
+in a fresh process, then again; the ratio first / second. Bar: at most 1.5. Beside it, the
+first evaluation with an empty numba cache (``NUMBA_CACHE_DIR``): what it cost before the
+install compiled the kernels.
 A missed bar is a figure (a loaded machine misses it now and then): the exit status is 1
 only if a run fails, or with --strict.
 """
@@ -33,10 +34,10 @@ ROOT = Path(__file__).resolve().parents[1]
 BARS = {"inproc": 1.25, "swarm": 1.10, "first": 1.5}
 
 
-def timed(cmd: list[str], env: dict[str, str] | None = None) -> float:
+def timed(cmd: list[str], env: dict[str, str] | None = None, cwd: Path = ROOT) -> float:
     """Wall seconds of ``cmd``; RuntimeError naming its exit status and stderr if it fails."""
     start = time.perf_counter()
-    done = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True, env=env)
+    done = subprocess.run(cmd, cwd=cwd, capture_output=True, text=True, env=env)
     seconds = time.perf_counter() - start
     if done.returncode != 0:
         raise RuntimeError(f"{' '.join(cmd[1:])}: exit {done.returncode}: {done.stderr[-800:]}")
@@ -82,24 +83,54 @@ def summary_cost(case: str, folder: Path, steps: int, pairs: int) -> float:
 
 
 def first_evaluation(folder: Path) -> float:
-    """First / second ``recorder.evaluate`` of a 1000-step, 30-agent log, fresh processes."""
-    log = folder / "first.mcap"
-    timed(run_cmd(folder, "first", True, 1000, False))
-    cache = Path(tempfile.mkdtemp(prefix="numba-cache-", dir=folder))
-    env = {**os.environ, "NUMBA_CACHE_DIR": str(cache)}
-    cmd = [sys.executable, "-m", "recorder.evaluate", str(log)]
+    """First / second ``recorder.evaluate`` of a 1000-step, 30-agent log after the README's
+    install on a fresh clone of this checkout's HEAD; also the first with an empty cache
+    (what the first evaluation cost before the install compiled the kernels)."""
+    clone = folder / "clone"
+    subprocess.run(["git", "clone", "-q", str(ROOT), str(clone)], check=True)
+    start = time.perf_counter()
+    install = f'{sys.executable} -m venv .venv && .venv/bin/pip install -q -e ".[test]"'
+    done = subprocess.run(install, shell=True, cwd=clone, capture_output=True, text=True)
+    if done.returncode != 0:
+        raise RuntimeError(f"the README's install failed: {done.stderr[-800:]}")
     print(
-        f"first: python -m recorder.evaluate on N = 30, 1000 steps; load {os.getloadavg()[0]:.1f}"
+        f"first: the README's install on a fresh clone of HEAD: {time.perf_counter() - start:.0f} s"
     )
-    first = timed(cmd, env)
-    second = timed(cmd, env)
+    python = str(clone / ".venv" / "bin" / "python")
+    log = folder / "first.mcap"
+    timed(
+        [
+            python,
+            "deploy/run_swarm.py",
+            "--inproc",
+            "--agents",
+            "30",
+            "--steps",
+            "1000",
+            "--method",
+            "2",
+            "--no-progress",
+            "--no-eval",
+            "--out",
+            str(log),
+        ],
+        cwd=clone,
+    )
+    cmd = [python, "-m", "recorder.evaluate", str(log)]
+    print(f"  python -m recorder.evaluate on N = 30, 1000 steps; load {os.getloadavg()[0]:.1f}")
+    first = timed(cmd, cwd=clone)
+    second = timed(cmd, cwd=clone)
+    empty = {**os.environ, "NUMBA_CACHE_DIR": str(folder / "empty-cache")}
+    cold = timed(cmd, env=empty, cwd=clone)
     ratio = first / second
     record(
         "first evaluation after install", first, "s", baseline="the second", baseline_value=second
     )
     print(
         f"  first {first:.2f} s, second {second:.2f} s: {ratio:.2f}x "
-        f"({'ok' if ratio <= BARS['first'] else 'OVER'} the bar of {BARS['first']}x)"
+        f"({'ok' if ratio <= BARS['first'] else 'OVER'} the bar of {BARS['first']}x); "
+        f"with an empty cache (no kernels compiled at install) {cold:.2f} s, "
+        f"{cold / second:.2f}x"
     )
     return ratio
 
