@@ -56,6 +56,7 @@ __all__ = [
     "RunData",
     "Similarity",
     "complete_periods",
+    "desired_points",
     "evaluate_log",
     "ending_notes",
     "gap_periods",
@@ -160,7 +161,16 @@ def period_curves(
         )
     traj = refine(positions, resample)
     phases = refine(unwrap_phase(tau), resample) % 1.0
-    return checked_batches(traj, shape.points(phases))
+    return checked_batches(traj, desired_points(shape, phases))
+
+
+def desired_points(shape: Shape, phases: np.ndarray) -> np.ndarray:
+    """gamma(phases), phases.shape + (2,), point by point with ``Shape.point`` (the world's
+    and the agents' own arithmetic): ``Shape.points`` goes through numpy's vector sin and
+    cos and BLAS, whose kernels round differently on different CPUs, and d(s) must be the
+    same on any of them (``tests/recorder/test_portable.py``)."""
+    flat = [shape.point(t) for t in phases.ravel().tolist()]
+    return np.array(flat, dtype=float).reshape(phases.shape + (2,))
 
 
 @dataclass(frozen=True)

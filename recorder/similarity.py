@@ -82,12 +82,45 @@ class Similarity:
         return {"e": self.e, "theta": self.theta, "x_t": self.x_t, "y_t": self.y_t}
 
 
+def _fsum_mean(values: np.ndarray) -> float:
+    """The mean of ``values``, its sum correctly rounded (``math.fsum``): the same number
+    whatever the order, so on any CPU."""
+    return math.fsum(values.ravel().tolist()) / values.size
+
+
 def umeyama(x: np.ndarray, g: np.ndarray) -> Similarity:
     """The least-squares similarity (no reflection) taking points g (K, 2) onto x (K, 2).
 
     Umeyama (1991), "Least-squares estimation of transformation parameters between two
-    point patterns", eqs. 40-42, for d = 2.
+    point patterns", eqs. 40-42, for d = 2, where it has a closed form: with the centred
+    points as complex numbers, e exp(i theta) = sum conj(g_k) x_k / sum |g_k|^2 (the
+    rotation that maximises tr(R^T S) of the cross-covariance S = [[a, b], [c, d]] turns
+    by atan2(c - b, a + d), and its value hypot(a + d, c - b) is Umeyama's tr(D S), the
+    sum or difference of S's singular values by the sign of det S). Every sum is
+    correctly rounded and there is no BLAS or LAPACK call (whose kernels differ by CPU),
+    so the start of the search, and with it d(s), is the same on any CPU
+    (``tests/recorder/test_portable.py``); ``umeyama_svd`` is the textbook form.
     """
+    x = np.asarray(x, dtype=float).reshape(-1, 2)
+    g = np.asarray(g, dtype=float).reshape(-1, 2)
+    mu_x = np.array([_fsum_mean(x[:, 0]), _fsum_mean(x[:, 1])])
+    mu_g = np.array([_fsum_mean(g[:, 0]), _fsum_mean(g[:, 1])])
+    xc, gc = x - mu_x, g - mu_g
+    var_g = _fsum_mean(gc * gc) * 2  # the mean over points of |g - mu_g|^2
+    if var_g <= 0.0:
+        raise EvaluationError("the desired points of a period are all one point: no fit")
+    re = _fsum_mean(xc * gc) * 2  # a + d
+    im = _fsum_mean(np.concatenate([xc[:, 1] * gc[:, 0], -(xc[:, 0] * gc[:, 1])]))  # (c - b)/2
+    a, b = re / var_g, 2 * im / var_g  # e cos(theta), e sin(theta)
+    tx = mu_x[0] - (a * mu_g[0] - b * mu_g[1])
+    ty = mu_x[1] - (b * mu_g[0] + a * mu_g[1])
+    return Similarity.from_linear(a, b, tx, ty)
+
+
+def umeyama_svd(x: np.ndarray, g: np.ndarray) -> Similarity:
+    """``umeyama`` by the SVD of the cross-covariance (Umeyama's eqs. 40-42 as printed): the
+    reference that ``umeyama`` is tested against (to rounding: its BLAS and LAPACK calls
+    round differently on different CPUs)."""
     x = np.asarray(x, dtype=float).reshape(-1, 2)
     g = np.asarray(g, dtype=float).reshape(-1, 2)
     mu_x, mu_g = x.mean(axis=0), g.mean(axis=0)
@@ -161,10 +194,12 @@ def normalise(
 ) -> tuple[np.ndarray, np.ndarray, Frame]:
     """(traj, gamma) in the search frame of ``start`` (see ``Frame``)."""
     flat = gamma.reshape(-1, 2)
-    mu = flat.mean(axis=0)
-    r_g = math.sqrt(float(np.mean(np.sum((flat - mu) ** 2, axis=1))))
+    mu = np.array([_fsum_mean(flat[:, 0]), _fsum_mean(flat[:, 1])])
+    r_g = math.sqrt(_fsum_mean((flat - mu) ** 2) * 2)
     size = start.e * r_g
-    spread = math.sqrt(float(np.mean(np.sum((traj - traj.mean(axis=(0, 1))) ** 2, axis=-1))))
+    points = traj.reshape(-1, 2)
+    centroid = np.array([_fsum_mean(points[:, 0]), _fsum_mean(points[:, 1])])
+    spread = math.sqrt(_fsum_mean((points - centroid) ** 2) * 2)
     if not size > 1e-9 * max(spread, float(np.abs(traj).max()), 1e-300):
         size = spread if spread > 0 else 1.0  # a swarm that did not move: no scale to go by
     centre_xy = start.apply(mu)
