@@ -95,33 +95,37 @@ def summary_messages(
 
 
 class SummaryTap:
-    """Keeps, as an in-process run writes its log (``LogWriter``'s ``watch``), the messages
-    of the periods the summary will show if the run completes, and scores the first of
-    them in a thread as soon as its steps are all written (the kernels release the GIL,
-    so it runs beside the run on a second core)."""
+    """Keeps, as an in-process run writes its log (``LogWriter``'s ``watch``: states, then
+    each step's telemetry), the messages of the periods the summary will show if the run
+    completes, and scores the first of them in a thread as soon as its steps are all
+    written (the kernels release the GIL, so it runs beside the run on a second core)."""
 
     def __init__(self, config: RunConfig) -> None:
         self.config = config
-        self._state, self._telemetry = _data_topics(config)
-        self.periods = shown_periods(range(config.steps + 1), config.period, config.steps)
+        self._state, telemetry = _data_topics(config)
+        self._topics = {self._state, *telemetry}
+        big = config.n_agents > MAX_EVAL_AGENTS  # not scored: keep nothing
+        steps = range(0 if big else config.steps + 1)
+        self.periods = shown_periods(steps, config.period, config.steps)
         self._wanted = _steps_of(self.periods, config.period)
-        self._first_end = self.periods[0] * config.period if self.periods else -1
+        self._first_end = self.periods[0] * config.period if self.periods else None
         self.messages: list[LogMessage] = []
-        self.steps: set[int] = set()  # the steps of every state written
-        self.unreadable = False  # a payload whose step could not be peeked
+        self._next = 0  # the step of the next state, while they come in order
+        self._regular = True  # every state in step order, each payload's step read
         self.first: Future | None = None
         self._pool: ThreadPoolExecutor | None = None
 
     def __call__(self, topic: str, log_time: int, payload: bytes) -> None:
-        if topic != self._state and topic not in self._telemetry:
+        if topic not in self._topics:
             return
         k = peek_step(payload)
         if k is None:
-            self.unreadable = True
+            self._regular = False
             return
         if topic == self._state:
-            self.steps.add(k)
-            if k >= self._first_end and self.first is None and self.periods:
+            self._regular &= k == self._next
+            self._next = k + 1
+            if k == self._first_end and self._regular:
                 # every message of the first period's steps is written: score it now
                 self._pool = ThreadPoolExecutor(max_workers=1)
                 self.first = self._pool.submit(_score_first, self.config, list(self.messages))
@@ -129,9 +133,9 @@ class SummaryTap:
             self.messages.append(LogMessage(topic, log_time, payload))
 
     def usable(self) -> bool:
-        """Whether the run wrote what the tap assumed: every step's state, each peeked."""
-        shown = shown_periods(self.steps, self.config.period, self.config.steps)
-        return not self.unreadable and shown == self.periods
+        """Whether the run wrote what the tap assumed: the states of steps 0 .. the last,
+        in order, and every payload's step could be read."""
+        return bool(self.periods) and self._regular and self._next == self.config.steps + 1
 
     def close(self) -> None:
         if self._pool is not None:
