@@ -402,7 +402,7 @@ def bench_quality(workdir: Path, quick: bool) -> list[Bar]:
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(
         description=__doc__.splitlines()[0],
-        epilog=f"Parts 1 and 2 need the bench extra (similaritymeasures): {INSTALL}",
+        epilog=f"Parts 1 and 2 need similaritymeasures: {INSTALL}",
     )
     parser.add_argument("--quick", action="store_true", help="a reduced GA baseline (10 x 10)")
     parser.add_argument(

@@ -38,12 +38,14 @@ def test_bench_evaluator_help_works_without_the_extra_and_says_what_to_install(
     assert done.returncode == 0, done.stderr
     assert 'pip install -e ".[bench]"' in done.stdout
     done = bench("bench_evaluator.py", "--skip", "3,4,5", env=without_bench_extra)
-    assert done.returncode == 2
-    assert "similaritymeasures" in done.stderr and "pip install" in done.stderr
+    assert done.returncode == 0, done.stderr  # parts 1 and 2 skipped, the rest would run
+    assert "parts 1 and 2 skipped" in done.stdout and 'pip install -e ".[bench]"' in done.stdout
     assert "Traceback" not in done.stderr
 
 
-@pytest.mark.parametrize("script", ["bench_inproc.py", "bench_swarm.py", "zenoh_floor.py"])
+@pytest.mark.parametrize(
+    "script", ["bench_inproc.py", "bench_swarm.py", "zenoh_floor.py", "bench_summary.py"]
+)
 def test_every_benchmark_has_help_and_no_issue_numbers(script):
     done = bench(script, "--help")
     assert done.returncode == 0, done.stderr

@@ -57,10 +57,13 @@ def test_a_recorded_figure_gets_its_ratio_and_lands_in_the_page(tmp_path, monkey
     lines = [json.loads(line) for line in figures.read_text().splitlines()]
     assert [round(f["ratio"], 6) for f in lines] == [1000.0, 0.25]
     run = run_all.ScriptRun("bench_x.py", "Speed of x", ["--quick"], status=0, wall=3.0,
-                            cpu=2.0, output="a 12x speed-up\nplain\n", figures=lines)  # fmt: skip
+                            cpu=2.0, output="a 12x speed-up\nplain\n", figures=lines,
+                            load=1.5)  # fmt: skip
     page = run_all.compose([run], True, "a machine", "abc123", "2026-01-01 00:00 UTC")
     assert "abc123" in page and "a machine" in page and "2026-01-01" in page
     assert "| bench_x.py | ours | 0.002 s | GA | 2 | 1e+03x |" in page
+    assert "load average (1 min) when each script started: 1.5 to 1.5" in page
+    assert "| `--quick` | 0 | 3 | 2 | 1.5 |" in page
     assert "| bench_x.py | swarm | 150 steps/s | floor | 600 | 0.25x |" in page
     failed = run_all.ScriptRun("bench_y.py", "y", [], status=1, output="ratio 3x\n", errors="boom")
     page = run_all.compose([failed], False, "m", "c", "d")
