@@ -26,18 +26,16 @@ ROOT = Path(__file__).resolve().parents[1]
 def build_editable(wheel_directory, config_settings=None, metadata_directory=None):
     """setuptools' editable wheel, then the kernels compiled into the source tree's cache."""
     name = _setuptools.build_editable(wheel_directory, config_settings, metadata_directory)
-    if os.environ.get("NUMBA_DISABLE_JIT") != "1":
-        env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(ROOT), *sys.path])}
-        done = subprocess.run(
-            [sys.executable, "-m", "recorder.warm"], cwd=ROOT, env=env, capture_output=True,
-            text=True,
-        )  # fmt: skip
-        if done.returncode != 0:
-            print(
-                "recorder.warm failed (the evaluator compiles on first use instead): "
-                + done.stderr.strip()[-2000:],
-                file=sys.stderr,
-            )
-        else:
-            print(done.stdout.strip(), file=sys.stderr)
+    env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(ROOT), *sys.path])}
+    done = subprocess.run(
+        [sys.executable, "-m", "recorder.warm"], cwd=ROOT, env=env, capture_output=True, text=True
+    )
+    if done.returncode != 0:
+        print(
+            "recorder.warm failed (the evaluator compiles on first use instead): "
+            + done.stderr.strip()[-2000:],
+            file=sys.stderr,
+        )
+    else:
+        print(done.stdout.strip(), file=sys.stderr)
     return name
