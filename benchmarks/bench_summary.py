@@ -8,6 +8,9 @@
 process: start-up, run, log, summary) with the summary's d(s) and with ``--no-eval``, in
 back-to-back pairs (the order alternating), numba's cache warm; the ratio with / without
 of each pair and their median. Bars: at most 1.25 for in-process and 1.10 for the swarm.
+Beside it the ratio of CPU seconds (the process and all it waited for), which a loaded
+machine disturbs less: on a machine whose load exceeds its cores the wall-clock ratio
+is mostly noise.
 ``first``: the README's install (``pip install -e ".[test]"``) on a fresh clone of HEAD
 (committed work only), then ``python -m recorder.evaluate`` on a 30-agent, 1000-step log
 in a fresh process, then again; the ratio first / second. Bar: at most 1.5. Beside it, the
@@ -21,6 +24,7 @@ from __future__ import annotations
 
 import argparse
 import os
+import resource
 import statistics
 import subprocess
 import sys
@@ -36,12 +40,26 @@ BARS = {"inproc": 1.25, "swarm": 1.10, "first": 1.5}
 
 def timed(cmd: list[str], env: dict[str, str] | None = None, cwd: Path = ROOT) -> float:
     """Wall seconds of ``cmd``; RuntimeError naming its exit status and stderr if it fails."""
+    return timed_cpu(cmd, env, cwd)[0]
+
+
+def timed_cpu(
+    cmd: list[str], env: dict[str, str] | None = None, cwd: Path = ROOT
+) -> tuple[float, float]:
+    """(wall, CPU) seconds of ``cmd`` and every process it waited for; RuntimeError naming
+    its exit status and stderr if it fails."""
+    cpu0 = _children_cpu()
     start = time.perf_counter()
     done = subprocess.run(cmd, cwd=cwd, capture_output=True, text=True, env=env)
     seconds = time.perf_counter() - start
     if done.returncode != 0:
         raise RuntimeError(f"{' '.join(cmd[1:])}: exit {done.returncode}: {done.stderr[-800:]}")
-    return seconds
+    return seconds, _children_cpu() - cpu0
+
+
+def _children_cpu() -> float:
+    usage = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return usage.ru_utime + usage.ru_stime
 
 
 def run_cmd(folder: Path, name: str, inproc: bool, steps: int, evaluate: bool) -> list[str]:
@@ -55,17 +73,19 @@ def summary_cost(case: str, folder: Path, steps: int, pairs: int) -> float:
     """The median ratio (with d(s)) / (--no-eval) over ``pairs`` back-to-back pairs."""
     inproc = case == "inproc"
     timed(run_cmd(folder, f"{case}-warm", inproc, 300, True))  # numba's cache in place
-    ratios = []
+    ratios, cpu_ratios = [], []
     print(f"{case}: N = 30, {steps} steps, Method 2, whole process; load {os.getloadavg()[0]:.1f}")
     for j in range(pairs):
         order = (True, False) if j % 2 == 0 else (False, True)
-        seconds = {
-            e: timed(run_cmd(folder, f"{case}-{j}-{int(e)}", inproc, steps, e)) for e in order
+        took = {
+            e: timed_cpu(run_cmd(folder, f"{case}-{j}-{int(e)}", inproc, steps, e)) for e in order
         }
-        ratios.append(seconds[True] / seconds[False])
+        ratios.append(took[True][0] / took[False][0])
+        cpu_ratios.append(took[True][1] / took[False][1])
         print(
-            f"  pair {j + 1}: {seconds[True]:.2f} s with d(s), {seconds[False]:.2f} s without: "
-            f"{ratios[-1]:.2f}x (load {os.getloadavg()[0]:.1f})"
+            f"  pair {j + 1}: {took[True][0]:.2f} s with d(s), {took[False][0]:.2f} s without: "
+            f"{ratios[-1]:.2f}x; CPU {took[True][1]:.2f} s against {took[False][1]:.2f} s: "
+            f"{cpu_ratios[-1]:.2f}x (load {os.getloadavg()[0]:.1f})"
         )
     ratio = statistics.median(ratios)
     record(
@@ -75,9 +95,11 @@ def summary_cost(case: str, folder: Path, steps: int, pairs: int) -> float:
         baseline="the bar",
         baseline_value=BARS[case],
     )
+    verdict = "ok" if ratio <= BARS[case] else "OVER"
     print(
-        f"  median {ratio:.2f}x ({'ok' if ratio <= BARS[case] else 'OVER'} the bar of "
-        f"{BARS[case]:.2f}x)"
+        f"  median {ratio:.2f}x ({verdict} the bar of {BARS[case]:.2f}x); CPU time "
+        f"{statistics.median(cpu_ratios):.2f}x (what the wall-clock ratio tends to on an "
+        "idle machine, less what the thread overlaps)"
     )
     return ratio
 
