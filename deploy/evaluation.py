@@ -104,9 +104,9 @@ class SummaryTap:
         self.config = config
         self._state, telemetry = _data_topics(config)
         self._topics = {self._state, *telemetry}
-        big = config.n_agents > MAX_EVAL_AGENTS  # not scored: keep nothing
-        steps = range(0 if big else config.steps + 1)
-        self.periods = shown_periods(steps, config.period, config.steps)
+        # states 0 .. steps, none missing (checked as they come); none kept if not scored
+        total = 0 if config.n_agents > MAX_EVAL_AGENTS else (config.steps + 1) // config.period
+        self.periods = sorted({1, total - 1, total} - {0, -1}) if total else []
         self._wanted = _steps_of(self.periods, config.period)
         self._first_end = self.periods[0] * config.period if self.periods else None
         self.messages: list[LogMessage] = []

@@ -81,6 +81,14 @@ def test_a_log_with_a_missing_telemetry_message_is_scored_as_a_whole(tmp_path):
     assert list(quick_scores(cut, note=lambda _t: None).periods) == _expected(cut)
 
 
+def test_the_tap_knows_the_periods_before_the_run():
+    for steps in (98, 99, 150, 199, 450, 10**9):
+        config = _config(steps=steps)
+        expected = shown_periods(range(min(steps, 10**4) + 1), 100, steps)
+        assert SummaryTap(config).periods == (expected if steps < 10**4 else [1, 10**7 - 1, 10**7])
+    assert SummaryTap(_config(n_agents=1001)).periods == []  # not scored: nothing kept
+
+
 @pytest.mark.parametrize("steps", [99, 150])
 def test_short_runs(tmp_path, steps):
     config = _config(steps=steps, n_agents=3)
