@@ -170,13 +170,13 @@ def _shown_scores(
     log: RunLog,
     expected: list[int] | None,
     whole: Callable[[], RunLog],
-    first,
-    note: Callable[[str], None],
+    first: Future | None,
     stopped: Callable[[], bool],
 ) -> list:
     """The scores of the periods the summary shows. ``log`` holds the messages of the
     periods ``expected`` only (None: it is the whole log); if they do not give those
-    periods exactly as the whole log would, ``whole()`` is read and scored instead."""
+    periods exactly as the whole log would, ``whole()`` is read and scored instead.
+    ``first``: the first period's score (or None), being computed."""
     from recorder.metric import complete_periods, run_data, score_period
 
     config = log.config
@@ -193,13 +193,11 @@ def _shown_scores(
             f"d(s): no complete period (a period is {config.period} steps, 1/eta)"
         )
     chosen = _chosen(periods) if expected is None else found
-    if first is not None and chosen[0].index == first.period:
-        done, chosen = [first], chosen[1:]
+    early = first.result() if first is not None else None
+    if early is not None and chosen[0].index == early.period:
+        done, chosen = [early], chosen[1:]
     else:
         done = []
-    if chosen:
-        which = ", ".join(str(p.index) for p in chosen)
-        note(f"d(s): scoring period{'s' if len(chosen) > 1 else ''} {which} (--no-eval skips this)")
     shape = shape_from_spec(config.shape)
 
     def one(period):
@@ -211,7 +209,7 @@ def _shown_scores(
         return done + list(pool.map(one, chosen))
 
 
-def _all_periods(log: RunLog, note: Callable[[str], None], progress: bool):
+def _all_periods(log: RunLog, progress: bool):
     """Every period scored, with a progress bar on stderr."""
     import sys
 
@@ -220,7 +218,6 @@ def _all_periods(log: RunLog, note: Callable[[str], None], progress: bool):
     from recorder.metric import evaluate_log
 
     bar = tqdm(total=0, unit="period", desc="d(s)", file=sys.stderr, disable=not progress)
-    note("d(s): scoring every period for the figure (--no-eval skips this)")
     try:
         return evaluate_log(
             log, on_periods=lambda n: bar.reset(total=n), on_score=lambda _s: bar.update()
@@ -243,6 +240,10 @@ def quick_scores(
     that an in-process run handed over as it wrote them (used if the run went as
     planned). ``note`` says what is being done; ``progress``: a bar while every period is
     scored."""
+    if plot is None:
+        note("d(s): scoring the first and the last two complete periods (--no-eval skips this)")
+    else:
+        note("d(s): scoring every period for the figure (--no-eval skips this)")
     # numba and matplotlib: imported only once d(s) is asked for
     from recorder.metric import metric_topics
     from recorder.plots import plot_metric
@@ -257,14 +258,13 @@ def quick_scores(
         if plot is not None:
             log = read(None)
             _check_size(log.config, path)
-            evaluation = _all_periods(log, note, progress)
+            evaluation = _all_periods(log, progress)
             plot_metric([evaluation], plot)
             scores = list(evaluation.scores)
         elif tap is not None and tap.usable():
             log = RunLog(Path(path), tap.config, tap.messages)
             _check_size(log.config, path)
-            first = tap.first.result() if tap.first is not None else None
-            scores = _shown_scores(log, tap.periods, read, first, note, stopped)
+            scores = _shown_scores(log, tap.periods, read, tap.first, stopped)
         else:
             whole = read()
             _check_size(whole.config, path)
@@ -273,7 +273,7 @@ def quick_scores(
             if subset is not None:
                 log = RunLog(whole.path, whole.config, subset[0], whole.truncated)
                 expected = subset[1]
-            scores = _shown_scores(log, expected, lambda: whole, None, note, stopped)
+            scores = _shown_scores(log, expected, lambda: whole, None, stopped)
         config = log.config
     except RecorderError as exc:
         raise EvaluationSkipped(f"d(s) not computed: {exc}") from exc

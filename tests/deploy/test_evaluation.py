@@ -61,7 +61,10 @@ def test_the_tap_of_an_in_process_run_gives_the_whole_logs_scores(tmp_path):
     notes: list[str] = []
     scores = quick_scores(tmp_path / "run.mcap", tap=tap, note=notes.append)
     assert list(scores.periods) == _expected(tmp_path / "run.mcap")
-    assert notes == ["d(s): scoring periods 3, 4 (--no-eval skips this)"]  # 1 done while it ran
+    assert tap.first.result().period == 1  # scored while the run went on
+    assert notes == [
+        "d(s): scoring the first and the last two complete periods (--no-eval skips this)"
+    ]
     file_only = quick_scores(tmp_path / "run.mcap", note=notes.append)
     assert file_only.periods == scores.periods
 
