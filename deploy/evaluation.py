@@ -244,9 +244,7 @@ def quick_scores(
         note("d(s): scoring the first and the last two complete periods (--no-eval skips this)")
     else:
         note("d(s): scoring every period for the figure (--no-eval skips this)")
-    # numba and matplotlib: imported only once d(s) is asked for
-    from recorder.metric import metric_topics
-    from recorder.plots import plot_metric
+    from recorder.metric import metric_topics  # numba: imported only once d(s) is asked for
 
     def read(topics=metric_topics) -> RunLog:
         size = path.stat().st_size if path.exists() else 0
@@ -256,6 +254,8 @@ def quick_scores(
 
     try:
         if plot is not None:
+            from recorder.plots import plot_metric  # matplotlib: only for the figure
+
             log = read(None)
             _check_size(log.config, path)
             evaluation = _all_periods(log, progress)
