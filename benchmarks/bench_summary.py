@@ -1,7 +1,7 @@
 """What the end-of-run summary's d(s) adds to a run, and the first evaluation against the second.
 
     python benchmarks/bench_summary.py            # in-process and swarm, N = 30, 3000 steps
-    python benchmarks/bench_summary.py --quick    # 1000 steps, one pair each
+    python benchmarks/bench_summary.py --quick    # 1000 steps, one pair each; no "first"
     python benchmarks/bench_summary.py --cases inproc,first
 
 ``inproc`` and ``swarm``: ``deploy/run_swarm.py`` (Method 2, achievement-decrease, whole
@@ -159,15 +159,18 @@ def first_evaluation(folder: Path) -> float:
 
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--quick", action="store_true", help="1000 steps, one pair a case")
+    parser.add_argument(
+        "--quick", action="store_true", help="1000 steps, one pair a case, no 'first' by default"
+    )
     parser.add_argument("--steps", type=int, default=3000, help="steps a run (default 3000)")
     parser.add_argument("--pairs", type=int, default=3, help="pairs a case (default 3)")
     parser.add_argument(
-        "--cases", default="inproc,swarm,first", help="inproc, swarm, first (default: all)"
+        "--cases", default=None, help="inproc, swarm, first (default: all; --quick: inproc,swarm)"
     )
     parser.add_argument("--strict", action="store_true", help="exit 1 when a bar is missed")
     args = parser.parse_args(argv)
-    cases = [c for c in args.cases.split(",") if c]
+    default = "inproc,swarm" if args.quick else "inproc,swarm,first"
+    cases = [c for c in (args.cases or default).split(",") if c]
     unknown = set(cases) - set(BARS)
     if unknown:
         parser.error(f"--cases: unknown {', '.join(sorted(unknown))}; there are {', '.join(BARS)}")
