@@ -21,6 +21,7 @@ from deploy.summary import (
     tick_line,
 )
 from recorder.log import read_log
+from recorder.metric import evaluate_log
 
 
 def run(argv, capsys):
@@ -207,6 +208,17 @@ def test_inproc_summary_shows_d_of_the_first_and_last_periods(here, capsys):
     d_line = next(line for line in lines if line.startswith("d(s): period 1: "))
     assert "period 4: " in d_line
     assert (here / "d.png").stat().st_size > 1000
+    assert "d(s): scoring every period for the figure" in err  # said before it scores
+
+
+def test_inproc_summary_says_it_scores_and_gives_the_evaluators_numbers(here, capsys):
+    code, out, err = run(["--inproc", "--steps", "300", "--no-progress"], capsys)
+    assert code == 0, err
+    assert "d(s): scoring the first and the last two complete periods" in err
+    log = next(here.glob("runs/*.mcap"))
+    scores = evaluate_log(read_log(log)).scores
+    d_line = next(line for line in out.splitlines() if line.startswith("d(s): "))
+    assert d_line.startswith(f"d(s): period 1: {scores[0].d:.2f}, period 3: {scores[2].d:.2f}")
 
 
 @pytest.mark.parametrize("links", [["--dropout", "1"], ["--latency", "2,3,4"]])
