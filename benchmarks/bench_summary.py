@@ -53,7 +53,8 @@ def timed_cpu(
     done = subprocess.run(cmd, cwd=cwd, capture_output=True, text=True, env=env)
     seconds = time.perf_counter() - start
     if done.returncode != 0:
-        raise RuntimeError(f"{' '.join(cmd[1:])}: exit {done.returncode}: {done.stderr[-800:]}")
+        said = (done.stdout.strip() + "\n" + done.stderr.strip()).strip()[-800:]
+        raise RuntimeError(f"{' '.join(cmd[1:])}: exit {done.returncode}: {said}")
     return seconds, _children_cpu() - cpu0
 
 
