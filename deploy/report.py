@@ -14,7 +14,6 @@ from pathlib import Path
 from agents.runconfig import RunConfig
 from bus.stopflag import signal_status
 from deploy import summary as report_lines
-from deploy.evaluation import EvaluationSkipped, quick_scores  # numba: inside, when asked
 from deploy.logevents import log_events
 from deploy.signals import SignalFlag, interrupting
 from deploy.summary import RunReport, outcome
@@ -60,7 +59,9 @@ def report_swarm(args, config: RunConfig, result: SwarmResult, stop: SignalFlag)
     return code
 
 
-def print_report(args, report: RunReport, extra: str, stop: SignalFlag, config: RunConfig) -> int:
+def print_report(
+    args, report: RunReport, extra: str, stop: SignalFlag, config: RunConfig, tap=None
+) -> int:
     result = outcome(report)
     world = report.world or {}
     if report.signal is not None:
@@ -87,7 +88,7 @@ def print_report(args, report: RunReport, extra: str, stop: SignalFlag, config: 
     if report.restarts:
         say(f"restarted: {', '.join(f'{n} {c}x' for n, c in sorted(report.restarts.items()))}")
     if result.status in (0, report_lines.EXIT_LOST_AGENTS) and not args.no_eval:
-        written = evaluate(args, Path(report.log), stop, report_lines.hindrances(config))
+        written = evaluate(args, Path(report.log), stop, report_lines.hindrances(config), tap)
         if stop.signal is not None:
             return signal_status(stop.signal)
         if not written:
@@ -95,8 +96,13 @@ def print_report(args, report: RunReport, extra: str, stop: SignalFlag, config: 
     return result.status
 
 
-def evaluate(args, path: Path, stop: SignalFlag, hindered_by: tuple[str, ...] = ()) -> bool:
-    """Print d(s) and its note; False where the --plot figure could not be written."""
+def evaluate(
+    args, path: Path, stop: SignalFlag, hindered_by: tuple[str, ...] = (), tap=None
+) -> bool:
+    """Print d(s) and its note; False where the --plot figure could not be written.
+    ``tap``: a ``deploy.evaluation.SummaryTap`` that watched the run."""
+    from deploy.evaluation import EvaluationSkipped, quick_scores  # numba: only when asked
+
     try:
         with interrupting(stop):  # a signal ends the scoring at once, even in numba's compile
             scores = quick_scores(
@@ -104,6 +110,8 @@ def evaluate(args, path: Path, stop: SignalFlag, hindered_by: tuple[str, ...] = 
                 plot=args.plot,
                 note=lambda text: say(text, file=sys.stderr),
                 stopped=lambda: stop.signal is not None,
+                tap=tap,
+                progress=not args.no_progress,
             )
     except KeyboardInterrupt:
         say("d(s): not computed (stopped)")
@@ -144,8 +152,11 @@ def drops(events) -> dict[str, dict[str, int]]:
     return drops
 
 
-def report_inproc(args, config: RunConfig, out: Path, summary, stop: SignalFlag) -> int:
-    """The summary of an in-process run (``summary``: run_inproc's, None if it raised)."""
+def report_inproc(
+    args, config: RunConfig, out: Path, summary, stop: SignalFlag, tap=None
+) -> int:
+    """The summary of an in-process run (``summary``: run_inproc's, None if it raised;
+    ``tap``: the ``deploy.evaluation.SummaryTap`` that watched it)."""
     events = log_events(out, config.run_id)
     world = getattr(summary, "summary", None) or world_summary(events)
     if summary is not None:  # the log holds no wall times (it is deterministic): add ours
@@ -164,4 +175,4 @@ def report_inproc(args, config: RunConfig, out: Path, summary, stop: SignalFlag)
     seconds = world.get("run_seconds") if world else None
     if summary is not None and isinstance(seconds, (int, float)) and seconds > 0:
         extra = f", {summary.agent_steps / seconds:,.0f} agent-steps/s"
-    return print_report(args, report, extra, stop, config)
+    return print_report(args, report, extra, stop, config, tap)
