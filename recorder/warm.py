@@ -6,7 +6,7 @@ does not wait for them.
 numba compiles a kernel on its first call and keeps the machine code in
 ``recorder/__pycache__`` (or ``NUMBA_CACHE_DIR``); every later process loads it in a
 fraction of a second. The install (``pip install -e .``) runs this once (the build backend
-in ``build_backend/``), so the first d(s) after it costs what the second does. It calls
+in ``deploy/build/``), so the first d(s) after it costs what the second does. It calls
 each kernel with the argument types the evaluator passes (C-contiguous float arrays), on
 a small made-up problem.
 """

@@ -18,9 +18,17 @@ import sys
 from pathlib import Path
 
 from setuptools import build_meta as _setuptools
-from setuptools.build_meta import *  # noqa: F403 (the whole PEP 517 interface)
 
-ROOT = Path(__file__).resolve().parents[1]
+# setuptools' PEP 517 hooks, as they are; build_editable is wrapped below
+build_wheel = _setuptools.build_wheel
+build_sdist = _setuptools.build_sdist
+get_requires_for_build_wheel = _setuptools.get_requires_for_build_wheel
+get_requires_for_build_sdist = _setuptools.get_requires_for_build_sdist
+get_requires_for_build_editable = _setuptools.get_requires_for_build_editable
+prepare_metadata_for_build_wheel = _setuptools.prepare_metadata_for_build_wheel
+prepare_metadata_for_build_editable = _setuptools.prepare_metadata_for_build_editable
+
+ROOT = Path(__file__).resolve().parents[2]
 
 
 def build_editable(wheel_directory, config_settings=None, metadata_directory=None):
