@@ -96,9 +96,11 @@ def spawn(
     env: Mapping[str, str],
     *,
     stdout_pipe: bool = False,
+    pass_fds: tuple[int, ...] = (),
 ) -> subprocess.Popen:
     """Start ``argv`` (call from the main thread: the death signal follows the thread
-    that forked) with stderr, and stdout unless piped, into ``log_file``."""
+    that forked) with stderr, and stdout unless piped, into ``log_file``; ``pass_fds``
+    stay open in the child."""
     return subprocess.Popen(
         argv,
         stdout=subprocess.PIPE if stdout_pipe else log_file,
@@ -106,6 +108,7 @@ def spawn(
         stdin=subprocess.DEVNULL,
         env=dict(env),
         start_new_session=True,
+        pass_fds=pass_fds,
         preexec_fn=_death_signal(os.getpid()),  # noqa: PLW1509 (no lock taken: module doc)
         text=True,
     )

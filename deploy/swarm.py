@@ -1,13 +1,14 @@
 """The multi-process swarm: one world, one recorder and N agent processes on loopback.
 
 ``run_swarm`` starts them as separate OS processes (never forked from a process that
-holds a session), in a star around the world, waits for the world to report every agent
-ready, shows progress, watches the processes (restarting a dead recorder or agent where
-asked), and stops everything within ``shutdown_timeout`` at the end, on a failure, or on
-SIGINT/SIGTERM, leaving no process behind. The signal handler only sets a flag; the loop
-here looks at it ten times a second. Each process's output goes to
-``<log>.logs/<name>.log``, the run configuration to ``run.json`` and the pids to
-``pids.json`` there.
+holds a session; the agents forked from a warm parent that has imported their modules
+and opened nothing, ``deploy.warmstart``), in a star around the world, waits for the
+world to report every agent ready, shows progress, watches the processes (restarting a
+dead recorder or agent where asked), and stops everything within ``shutdown_timeout`` at
+the end, on a failure, or on SIGINT/SIGTERM, leaving no process behind. The signal
+handler only sets a flag; the loop here looks at it ten times a second. Each process's
+output goes to ``<log>.logs/<name>.log``, the run configuration to ``run.json`` and the
+pids to ``pids.json`` there.
 """
 
 from __future__ import annotations
@@ -39,6 +40,7 @@ from deploy.runid import logs_dir, reserve
 from deploy.secure import prepare
 from deploy.signals import SignalFlag
 from deploy.summary import describe_exit
+from deploy.warmstart import ForkedProcess, WarmParent, WarmStartError, agent_args, set_subreaper
 
 POLL = 0.1  # seconds between looks at the flag, the world's output and the processes
 WORLD_STOP = 3.0  # seconds the world gets to end its run cleanly after SIGTERM
@@ -62,6 +64,7 @@ class SwarmOptions:
     profile: str = "plain"  # "secure": mutual TLS (or usrpwd) and access control
     secure_dir: Path | None = None  # the secure profile's keys; default new ones in logs/secure
     auth: str = "mtls"  # the secure profile's: "mtls" or "usrpwd"
+    warm_start: bool = True  # fork the agents from a warm parent (Linux); False: exec each
 
 
 @dataclass
@@ -208,7 +211,10 @@ class Swarm:
             },
             "agent": {**env, "ZENOH_RUNTIME": env.get("ZENOH_RUNTIME", SPOKE_RUNTIME)},
         }
-        self.processes: dict[str, subprocess.Popen] = {}
+        self.processes: dict[str, subprocess.Popen | ForkedProcess] = {}
+        self.warm: WarmParent | None = None  # the agents' warm parent, while it serves
+        self.subreaper: bool | None = None  # the launcher's subreaper state before the run
+        self.notes: list[str] = []  # what the launcher says of the start, once it is done
         self.signalled: set[int] = set()  # pids the launcher sent a signal to
         self.log_files: dict[str, IO] = {}
         self.write_error: str | None = None  # the first of the launcher's own writes that failed
@@ -235,7 +241,7 @@ class Swarm:
         config = self.zenoh_configs.get(name)
         return [] if config is None else ["--zenoh-config", str(config)]
 
-    def _start(self, name: str, resume: bool = False) -> subprocess.Popen:
+    def _log_file(self, name: str) -> IO[str]:
         log_file = self.log_files.get(name)
         if log_file is None:
             # append mode: the launcher adds the world's stdout lines beside its stderr
@@ -246,19 +252,68 @@ class Swarm:
             self.write_log(
                 name, f"--- restarted by the launcher at {time.strftime('%H:%M:%S')} ---\n"
             )
+        return log_file
+
+    def _start(self, name: str, resume: bool = False) -> subprocess.Popen:
         role = name if name in ("world", "recorder") else "agent"
         process = spawn(
             [sys.executable, *self.argv(name, resume), *self.secure_args(name)],
-            log_file,
+            self._log_file(name),
             self.env[role],
             stdout_pipe=name == "world",
         )
         self.processes[name] = process
+        self._write_pids()
+        return process
+
+    def _write_pids(self) -> None:
+        pids = {n: p.pid for n, p in self.processes.items()}
+        if self.warm is not None and len(pids) > 2:  # listed with the agents
+            pids["agents-parent"] = self.warm.process.pid
         try:
-            write_pids(self.pids_file, {n: p.pid for n, p in self.processes.items()})
+            write_pids(self.pids_file, pids)
         except OSError as exc:  # a full disk: the processes are still the launcher's
             self.write_error = self.write_error or f"cannot write {self.pids_file}: {exc.strerror}"
-        return process
+
+    def _start_warm(self) -> None:
+        """The agents' warm parent, with the launcher a subreaper (it adopts the agents)."""
+        self.subreaper = set_subreaper(True)
+        if self.subreaper is None:
+            self.notes.append("agents started one by one (this system cannot adopt them)")
+            return
+        self.warm = WarmParent(self._log_file("agents-parent"), self.env["agent"])
+
+    def _start_agents(self, names: list[str], stop: SignalFlag) -> None:
+        """Fork the agents from the warm parent; those it cannot start, exec'd one by one."""
+        left = list(names)
+        if self.warm is not None:
+            sent: list[str] = []
+            try:
+                for name in names:
+                    args = [*agent_args(self.argv(name)), *self.secure_args(name)]
+                    self.warm.send(name, args, self._log_file(name))
+                    sent.append(name)
+                pids: dict[str, int] = {}
+                try:
+                    errors = self.warm.answers(
+                        len(sent), self.options.ready_timeout, lambda: stop.signal is not None, pids
+                    )
+                finally:
+                    for name, pid in pids.items():
+                        self.processes[name] = ForkedProcess(pid)
+                left = [n for n in names if n not in pids]
+                if errors:
+                    name, why = next(iter(errors.items()))
+                    self.notes.append(f"{len(errors)} agents started one by one ({name}: {why})")
+            except (WarmStartError, OSError) as exc:
+                self.notes.append(f"agents started one by one: {exc}")
+                self.close_warm()
+                left = [n for n in names if n not in self.processes]
+            self._write_pids()
+        for name in left:
+            if stop.signal is not None:
+                return
+            self._start(name)
 
     def write_log(self, name: str, text: str) -> None:
         """A line into a node's output file; on a full disk it is dropped (and said once)."""
@@ -270,15 +325,30 @@ class Swarm:
     def start(self, stop: SignalFlag) -> subprocess.Popen | None:
         """Start every process, the world first; None if a signal came on the way."""
         _compile_packages()
-        names = ["world", "recorder", *(f"agent-{i}" for i in range(self.config.n_agents))]
-        for name in names:
+        agents = [f"agent-{i}" for i in range(self.config.n_agents)]
+        if self.options.warm_start and agents:
+            self._start_warm()  # first: its imports overlap the world's start
+        for name in ("world", "recorder"):
             if stop.signal is not None:
                 return None
             self._start(name)
-        return self.processes["world"]
+        self._start_agents(agents, stop)
+        return None if stop.signal is not None else self.processes["world"]
 
     def restart(self, name: str) -> None:
-        self._start(name, resume=name == "recorder")
+        if name == "recorder":
+            self._start(name, resume=True)
+        else:
+            self._start_agents([name], SignalFlag())
+
+    def close_warm(self) -> None:
+        """End the warm parent (its socket closed, it exits) and the subreaper state."""
+        if self.warm is not None:
+            self.warm.close()
+            self.warm = None
+        if self.subreaper is not None:
+            set_subreaper(self.subreaper)
+            self.subreaper = None
 
     def alive(self) -> list[str]:
         return [n for n, p in self.processes.items() if p.poll() is None]
@@ -314,6 +384,7 @@ class Swarm:
         for process in self.processes.values():
             self._signal(process, signal.SIGKILL)
             process.wait()
+        self.close_warm()
         return {name: p.returncode for name, p in self.processes.items()}
 
     def died_unasked(self) -> dict[str, int]:
@@ -532,9 +603,12 @@ def run_swarm(
         bar.close()
         if swarm.alive():
             swarm.stop(0.0)
+        swarm.close_warm()
         swarm.close_files()
         if previous is not None:
             SignalFlag.restore(previous)
+    for text in swarm.notes:
+        run.note(text)
     if swarm.write_error:
         run.note(f"{swarm.write_error} (disk full?)")
     for name, code in swarm.died_unasked().items():
