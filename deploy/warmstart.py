@@ -28,6 +28,7 @@ import contextlib
 import ctypes
 import ctypes.util
 import gc
+import itertools
 import json
 import os
 import signal
@@ -118,19 +119,22 @@ def run_agent(args: list[str]) -> int:
         return 1
 
 
-def _agent(args: list[str], log_fd: int, launcher: int, intermediate: int) -> None:
+def _agent(args: list[str], log_fd: int, launcher: int, gate: int) -> None:
     """The forked agent: wait to be adopted by the launcher, tie to it, run; never returns."""
     code = 1
     try:
         os.dup2(log_fd, 1)
         os.dup2(log_fd, 2)
+        os.close(log_fd)
         null = os.open(os.devnull, os.O_RDONLY)
         os.dup2(null, 0)
         os.close(null)
         os.setsid()
+        os.read(gate, 1)  # end of file once the intermediate has forked every agent and exited
+        os.close(gate)
         deadline = time.monotonic() + ADOPTED_WITHIN
-        while os.getppid() == intermediate and time.monotonic() < deadline:
-            time.sleep(0.0005)
+        while os.getppid() != launcher and time.monotonic() < deadline:
+            time.sleep(0.001)  # the kernel reparents just after the intermediate's files close
         if _LIBC is not None and os.getppid() == launcher:
             _LIBC.prctl(PR_SET_PDEATHSIG, int(signal.SIGTERM), 0, 0, 0)
         if os.getppid() != launcher:  # the launcher died meanwhile, or never adopted it
@@ -146,67 +150,97 @@ def _agent(args: list[str], log_fd: int, launcher: int, intermediate: int) -> No
         os._exit(code)
 
 
-def fork_agent(args: list[str], log_fd: int, keep: set[int]) -> int:
-    """Fork an intermediate that forks the agent and exits: the agent's pid. ``keep``:
-    descriptors the agent closes (the control socket)."""
+def fork_agents(batch: list[tuple[list[str], int]], keep: set[int]) -> list[int]:
+    """Fork an intermediate that forks one agent per (args, log fd) of ``batch`` and exits:
+    the agents' pids, in order (fewer if a fork failed). The agents wait until the
+    intermediate has gone (they are the launcher's then), so that forking is not slowed by
+    agents opening their sessions. ``keep``: descriptors the agents close."""
     threads = thread_count()
     if threads != 1:
         raise WarmStartError(f"the warm parent has {threads} threads: not safe to fork")
     launcher = os.getppid()
     read, write = os.pipe()
+    gate, release = os.pipe()
+    log_fds = [fd for _, fd in batch]
     sys.stdout.flush()
     sys.stderr.flush()
     intermediate = os.fork()
     if intermediate == 0:  # the intermediate
+        pids: list[int] = []
         try:
             os.close(read)
-            me = os.getpid()
-            agent = os.fork()
-            if agent == 0:
-                os.close(write)
-                for fd in keep:
-                    with contextlib.suppress(OSError):
-                        os.close(fd)
-                _agent(args, log_fd, launcher, me)
-            os.write(write, str(agent).encode())
+            for args, log_fd in batch:
+                agent = os.fork()
+                if agent == 0:
+                    for fd in (write, release, *keep, *(f for f in log_fds if f != log_fd)):
+                        with contextlib.suppress(OSError):
+                            os.close(fd)
+                    _agent(args, log_fd, launcher, gate)
+                pids.append(agent)
         finally:
+            with contextlib.suppress(BaseException):
+                os.write(write, " ".join(map(str, pids)).encode())
             os._exit(0)
     os.close(write)
+    os.close(gate)
+    os.close(release)
     with os.fdopen(read, "rb") as f:
         text = f.read()
-    os.waitpid(intermediate, 0)  # the agent is the launcher's now
-    if not text:
-        raise WarmStartError("the fork of the agent failed")
-    return int(text)
+    os.waitpid(intermediate, 0)  # the agents are the launcher's now
+    return [int(pid) for pid in text.split()]
+
+
+def _requests(control: socket.socket) -> list[tuple[bytes, list[int]]] | None:
+    """Every request waiting (at least one: blocks for it); None once the socket closed."""
+    got: list[tuple[bytes, list[int]]] = []
+    control.setblocking(True)
+    while True:
+        try:
+            data, fds, _, _ = socket.recv_fds(control, MESSAGE, 1)
+        except BlockingIOError:
+            return got
+        except OSError:
+            return got or None
+        if not data:
+            return got or None
+        got.append((data, fds))
+        control.setblocking(False)  # then only those already there
 
 
 def serve(control: socket.socket) -> int:
     """Answer requests until the launcher closes the socket."""
     keep = {control.fileno()}
-    while True:
+    while (requests := _requests(control)) is not None:
+        answers = []
+        batch: list[tuple[str, list[str], int]] = []
+        for data, fds in requests:
+            name = "?"
+            try:
+                request = json.loads(data)
+                name = str(request["name"])
+                if len(fds) != 1:
+                    raise WarmStartError("a request without its log file")
+                batch.append((name, [str(a) for a in request["args"]], fds[0]))
+                fds = fds[1:]
+            except (WarmStartError, ValueError, KeyError, TypeError) as exc:
+                answers.append({"name": name, "error": str(exc) or type(exc).__name__})
+            finally:
+                for fd in fds:
+                    os.close(fd)
         try:
-            data, fds, _, _ = socket.recv_fds(control, MESSAGE, 1)
+            pids = fork_agents([(args, fd) for _, args, fd in batch], keep) if batch else []
+            why = "the fork failed"
+        except (WarmStartError, OSError) as exc:
+            pids, why = [], str(exc)
+        for (name, _, fd), pid in itertools.zip_longest(batch, pids[: len(batch)]):
+            os.close(fd)
+            answers.append({"name": name, "pid": pid} if pid else {"name": name, "error": why})
+        try:
+            for answer in answers:
+                control.send(json.dumps(answer).encode())
         except OSError:
             return 0
-        if not data:
-            return 0
-        name = "?"
-        try:
-            request = json.loads(data)
-            name = str(request["name"])
-            if len(fds) != 1:
-                raise WarmStartError("a request without its log file")
-            answer = {"name": name, "pid": fork_agent([str(a) for a in request["args"]],
-                                                      fds[0], keep)}  # fmt: skip
-        except (WarmStartError, ValueError, KeyError, TypeError, OSError) as exc:
-            answer = {"name": name, "error": str(exc) or type(exc).__name__}
-        finally:
-            for fd in fds:
-                os.close(fd)
-        try:
-            control.send(json.dumps(answer).encode())
-        except OSError:
-            return 0
+    return 0
 
 
 def main(argv: list[str] | None = None) -> int:
