@@ -248,7 +248,7 @@ class Swarm:
             log_file = open(self.logs / f"{name}.log", "w", encoding="utf-8", buffering=1)  # noqa: SIM115
             reserve_tail(log_file)
             self.log_files[name] = log_file
-        else:
+        elif name in self.processes:  # not for one the warm parent could not start
             self.write_log(
                 name, f"--- restarted by the launcher at {time.strftime('%H:%M:%S')} ---\n"
             )
