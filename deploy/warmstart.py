@@ -38,7 +38,6 @@ import sys
 import time
 import traceback
 from collections.abc import Callable, Mapping
-from pathlib import Path
 from typing import IO
 
 from deploy.children import PR_SET_PDEATHSIG, spawn
@@ -359,10 +358,6 @@ def agent_args(argv: list[str]) -> list[str]:
     """The arguments after ``-m agents`` of an agent's command line."""
     i = argv.index("agents")
     return argv[i + 1 :]
-
-
-def log_path(logs: Path) -> Path:
-    return logs / "agents-parent.log"
 
 
 if __name__ == "__main__":
