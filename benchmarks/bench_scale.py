@@ -65,7 +65,7 @@ ROLES = ("world", "recorder", "agents")
 
 
 def role_of(name: str) -> str:
-    return "agents" if name.startswith("agent-") else name
+    return "agents" if name.startswith(("agent-", "agents-parent")) else name
 
 
 class CpuSampler:

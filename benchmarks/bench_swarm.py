@@ -107,7 +107,7 @@ def ctrl_c_case(tmp: Path, n: int = 3) -> bool:
     deadline = time.monotonic() + 60
     while time.monotonic() < deadline and launcher.poll() is None:
         try:  # every process up and a flushed chunk of states in the log
-            up = len(json.loads((logs / "pids.json").read_text())) == n + 2
+            up = len(json.loads((logs / "pids.json").read_text())) >= n + 2  # + agents-parent
         except (OSError, ValueError):
             up = False
         if up and out.exists() and out.stat().st_size > 64_000:
