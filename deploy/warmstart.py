@@ -4,18 +4,20 @@ Started one by one, each agent process spends most of its start importing (about
 CPU each, seconds for N = 100 on 2 cores). The warm parent, ``python -m deploy.warmstart
 --control FD``, is started by the launcher like any child; it imports the agent's modules
 once (Zenoh among them: importing it starts no thread and opens nothing), and then, for
-each request on its control socket, forks one agent process. Nothing in the warm parent
+the requests waiting on its control socket, forks agent processes. Nothing in the warm parent
 ever opens a session or starts a thread (it checks that it has one thread before each
 fork): each agent opens its own session after the fork, as an agent started by hand does.
 
 Each agent is still its own OS process and the launcher's own child: the warm parent forks
-an intermediate that forks the agent and exits, and the launcher, a child subreaper
-(``PR_SET_CHILD_SUBREAPER``) for the run, adopts the agent. The launcher therefore waits
-for it, reads its exit status and signals it by pid exactly as a process it started with
-subprocess (``ForkedProcess``). Once adopted, the agent sets its parent-death signal
-(SIGTERM when the launcher dies), starts its own session (``setsid``), takes the log file
-the launcher sent with the request (``SCM_RIGHTS``) as stdout and stderr, and runs
-``python -m agents`` with the request's arguments.
+an intermediate that forks one agent per request and exits, and the launcher, a child
+subreaper (``PR_SET_CHILD_SUBREAPER``) for the run, adopts the agents (which wait until
+the intermediate has gone, so that forking is not slowed by agents opening sessions).
+The launcher therefore waits for each, reads its exit status and signals it by pid
+exactly as a process it started with subprocess (``ForkedProcess``). Once adopted, the
+agent sets its parent-death signal (SIGTERM when the launcher dies); before, it started
+its own session (``setsid``) and took the log file the launcher sent with the request
+(``SCM_RIGHTS``) as stdout and stderr. Then it runs ``python -m agents`` with the
+request's arguments.
 
 A request is one JSON message ``{"name": "agent-3", "args": [...]}`` with the log file's
 descriptor; the answer ``{"name": ..., "pid": P}`` or ``{"name": ..., "error": "..."}``.
