@@ -42,6 +42,7 @@ import traceback
 from collections.abc import Callable, Mapping
 from typing import IO
 
+from bus.shell import log
 from deploy.children import PR_SET_PDEATHSIG, spawn
 
 PR_SET_CHILD_SUBREAPER = 36
@@ -211,6 +212,7 @@ def _requests(control: socket.socket) -> list[tuple[bytes, list[int]]] | None:
 def serve(control: socket.socket) -> int:
     """Answer requests until the launcher closes the socket."""
     keep = {control.fileno()}
+    forked = batches = 0
     while (requests := _requests(control)) is not None:
         answers = []
         batch: list[tuple[str, list[str], int]] = []
@@ -233,6 +235,7 @@ def serve(control: socket.socket) -> int:
             why = "the fork failed"
         except (WarmStartError, OSError) as exc:
             pids, why = [], str(exc)
+        forked, batches = forked + len(pids), batches + bool(batch)
         for (name, _, fd), pid in itertools.zip_longest(batch, pids[: len(batch)]):
             os.close(fd)
             answers.append({"name": name, "pid": pid} if pid else {"name": name, "error": why})
@@ -240,7 +243,10 @@ def serve(control: socket.socket) -> int:
             for answer in answers:
                 control.send(json.dumps(answer).encode())
         except OSError:
-            return 0
+            break
+    with contextlib.suppress(OSError):  # a full disk: the launcher says so
+        log("agents-parent", f"forked {forked} agents in {batches} batches; "
+                             f"cpu {time.process_time():.2f} s")  # fmt: skip
     return 0
 
 
