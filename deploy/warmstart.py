@@ -245,7 +245,7 @@ def serve(control: socket.socket) -> int:
         except OSError:
             break
     with contextlib.suppress(OSError):  # a full disk: the launcher says so
-        log("agents-parent", f"forked {forked} agents in {batches} batches; "
+        log("agents-parent", f"forked {forked} agents in {batches} batch(es); "
                              f"cpu {time.process_time():.2f} s")  # fmt: skip
     return 0
 
