@@ -301,8 +301,8 @@ class ForkedProcess:
 
 
 class WarmParent:
-    """The launcher's warm parent: start it (after ``set_subreaper(True)``), then ``start``
-    agents through it; ``close`` ends it."""
+    """The launcher's warm parent: start it (after ``set_subreaper(True)``), ``send`` it
+    requests and read their ``answers``; ``close`` ends it."""
 
     def __init__(self, log_file: IO[str], env: Mapping[str, str]) -> None:
         ours, theirs = socket.socketpair(socket.AF_UNIX, socket.SOCK_SEQPACKET)
@@ -312,7 +312,6 @@ class WarmParent:
             self.process = spawn(argv, log_file, env, pass_fds=(theirs.fileno(),))
         finally:
             theirs.close()
-        self.failed: str | None = None  # why it cannot start agents any more
 
     def send(self, name: str, args: list[str], log_file: IO[str]) -> None:
         """Ask for one agent (the answer comes with ``answers``)."""
