@@ -20,9 +20,9 @@ from collections.abc import Callable, Iterable
 from concurrent.futures import Future, ThreadPoolExecutor
 from pathlib import Path
 
+from agents.runconfig import RunConfig
 from agents.shapes import shape_from_spec
 from bus import keys
-from bus.runconfig import RunConfig
 from deploy.summary import Scores
 from recorder.errors import RecorderError
 from recorder.log import LogMessage, RunLog, read_log

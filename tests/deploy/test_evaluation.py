@@ -8,9 +8,9 @@ from pathlib import Path
 
 import pytest
 
+from agents.runconfig import RunConfig
 from bus import keys
 from bus.messages import Telemetry, WorldState
-from bus.runconfig import RunConfig
 from deploy.evaluation import (
     SummaryTap,
     peek_step,

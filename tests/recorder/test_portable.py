@@ -21,8 +21,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from agents.runconfig import RunConfig
 from agents.shapes import shape_from_spec
-from bus.runconfig import RunConfig
 from deploy.inproc import run_inproc
 from recorder import similarity
 from recorder.log import read_log

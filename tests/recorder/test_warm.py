@@ -11,7 +11,7 @@ from pathlib import Path
 
 import pytest
 
-from bus.runconfig import RunConfig
+from agents.runconfig import RunConfig
 from deploy.inproc import run_inproc
 
 pytestmark = pytest.mark.processes  # compiles the kernels in a fresh cache: about a minute
