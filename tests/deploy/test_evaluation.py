@@ -36,7 +36,7 @@ def _expected(path: Path) -> list[tuple[int, float]]:
 
 def test_peek_step_reads_k_of_the_bus_messages_and_nothing_else():
     for k in (0, 5, 127, 128, 255, 256, 65535, 65536, 2**32, 10**12):
-        tel = Telemetry(k=k, tau=0.25, c=0.0, c_est=0.0).encode()
+        tel = Telemetry(k=k, tau=0.25, fields={"c": 0.0, "c_est": 0.0}).encode()
         assert peek_step(tel) == k
     state = WorldState(300, 3.0, ((0.0, 1.0),), (0.0,), (True,), (-1,)).encode()
     assert peek_step(state) == 300

@@ -43,10 +43,13 @@ RUNS = {
     ),
 }
 
+# The two -links logs changed once, in /scene only (the fitted shape drawn there): the
+# evaluator's Umeyama fit became CPU-independent (closed form, correctly rounded sums);
+# every record channel stayed byte for byte what it was.
 HASHES = {
-    "method1-links": "ce4cbf9442089b1a5f1f5d2af114442704b23f6240e863c359cc76fdd836b2c4",
+    "method1-links": "6fa6177b664432ad59d958e15aca3e0aae409cb20138c3ca366de2d1750ce69f",
     "method1-unicycle": "645d77a0d266963c3ed428b28627149dc715ef6fe6501704b39249b3086e7acf",
-    "method2-links": "f301cc3cd974634187f5ce1d17555af1fe5b14e58b71504038a74a0bc8532581",
+    "method2-links": "a763b834218a1be6888de29b0f2593e9ff1a3925b5e4616cbb78e06d96dea448",
     "method2-unicycle": "5b5b65c9071698ed5d8596fba8c50132ee87699592431f7625300660cd295117",
 }
 
