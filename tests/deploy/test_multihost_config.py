@@ -1,5 +1,5 @@
 """The documented multi-host configurations agree with each other and load in Zenoh; the
-router refuses a bad endpoint by name. No processes (test_multihost.py runs them)."""
+router refuses a bad endpoint by name. No processes (test_multihost_processes.py runs them)."""
 
 from __future__ import annotations
 

@@ -4,14 +4,13 @@ with Zenoh's own key-expression inclusion), and the launcher's options."""
 
 from __future__ import annotations
 
-import datetime
 import json
 import stat
 
 import pytest
 import zenoh
+from certificates import cert, forge
 from cryptography import x509
-from cryptography.hazmat.primitives import hashes, serialization
 from cryptography.x509.oid import NameOID
 
 from agents.runconfig import RunConfig
@@ -39,10 +38,6 @@ def folder(tmp_path_factory):
 
 def mode(path) -> int:
     return stat.S_IMODE(path.stat().st_mode)
-
-
-def cert(path) -> x509.Certificate:
-    return x509.load_pem_x509_certificate(path.read_bytes())
 
 
 def cn(c: x509.Certificate) -> str:
@@ -260,29 +255,6 @@ def test_launcher_options(tmp_path, capsys, monkeypatch):
     assert run(["--secure-dir", str(tmp_path / "k"), "--agents", "2"]) == 2
     assert "needs --profile secure" in capsys.readouterr().err
     assert not (tmp_path / "runs").exists() or not list((tmp_path / "runs").iterdir())
-
-
-def forge(folder, name, *, days=(-1, 1), ca_folder=None, cn=None, hosts=None):
-    """Node ``name``'s certificate replaced by a crafted one (valid from days[0] to days[1]
-    from now, signed by ``ca_folder``'s CA, made out to ``cn``, for ``hosts``)."""
-    ca_folder = ca_folder or folder
-    ca = cert(ca_file(ca_folder))
-    ca_key = serialization.load_pem_private_key(ca_key_file(ca_folder).read_bytes(), None)
-    key = serialization.load_pem_private_key(node_files(folder, name).key.read_bytes(), None)
-    now = datetime.datetime.now(datetime.UTC)
-    hosts = hosts if hosts is not None else [name, "localhost", "127.0.0.1"]
-    made = (
-        x509.CertificateBuilder()
-        .subject_name(x509.Name([x509.NameAttribute(NameOID.COMMON_NAME, cn or name)]))
-        .issuer_name(ca.subject)
-        .public_key(key.public_key())
-        .serial_number(x509.random_serial_number())
-        .not_valid_before(now + datetime.timedelta(days=days[0]))
-        .not_valid_after(now + datetime.timedelta(days=days[1]))
-        .add_extension(secure._san(hosts), False)
-        .sign(ca_key, hashes.SHA256())
-    )
-    node_files(folder, name).cert.write_bytes(made.public_bytes(serialization.Encoding.PEM))
 
 
 @pytest.mark.parametrize(

@@ -34,6 +34,7 @@ from conftest import (
     wait_for,
     wait_for_processes,
 )
+from log_compare import assert_matches_inproc
 
 from agents.runconfig import RunConfig
 from bus import keys
@@ -41,7 +42,6 @@ from bus.links import LinkTable
 from bus.messages import Command, Event, Telemetry, WorldState, pack
 from bus.session import free_tcp_port, guest_config, open_session
 from deploy import run_swarm as run_swarm_cli
-from deploy.inproc import run_inproc
 from deploy.swarm import SwarmOptions, run_swarm
 from recorder.errors import LogError
 from recorder.log import read_log
@@ -59,29 +59,6 @@ def swarm(tmp_path, name="swarm.mcap", **kwargs):
     assert result.world_status == 0, world_log.read_text()
     assert set(result.statuses.values()) == {0}, result.statuses
     return config, read_log(tmp_path / name)
-
-
-def channels(log):
-    """Every channel but the events, as (log time, payload) in order; world/run decoded
-    (its link table's keys come in the order of the route the configuration took)."""
-    out = {}
-    for m in log.messages:
-        if m.topic == keys.world_run(log.config.run_id):
-            out.setdefault(m.topic, []).append((m.log_time, RunConfig.decode(m.data)))
-        elif m.topic not in (keys.event(log.config.run_id), "/events"):  # /events: a view of them
-            out.setdefault(m.topic, []).append((m.log_time, m.data))
-    return out
-
-
-def assert_matches_inproc(tmp_path, config, log):
-    """The swarm's log is the in-process runner's, byte for byte on every channel but the
-    events (whose details name the clock and wall-clock figures) and the configuration."""
-    run_inproc(config, tmp_path / "inproc.mcap")
-    reference = read_log(tmp_path / "inproc.mcap")
-    assert len(log.states()) == config.steps + 1
-    assert channels(log) == channels(reference)
-    kinds = [[Event.decode(m.data).kind for m in x.on(keys.event("t"))] for x in (log, reference)]
-    assert kinds[0] == kinds[1], kinds
 
 
 @processes

@@ -1,6 +1,6 @@
 """Hostile log files cost what their content is (issue 19 item 10): the reading and the
 metric on crafted files (``hostile_logs``), in process. The command lines on the same
-files, as processes, are in test_hostile_logs_cli.py."""
+files, as processes, are in test_hostile_logs_cli_processes.py."""
 
 import time
 

@@ -1,6 +1,6 @@
 """python -m recorder.render on real logs: GIFs and stills, their frames and sizes, the
 blitted frames against full redraws, and its option errors (the MP4 writer, which starts
-ffmpeg, is tested in test_render_mp4.py)."""
+ffmpeg, is tested in test_render_mp4_processes.py)."""
 
 import dataclasses
 import hashlib

@@ -1,4 +1,4 @@
-"""The world node's pure parts and its command line (its bus behaviour: test_world_process.py)."""
+"""The world node's pure parts and its command line (its bus behaviour: test_world_processes.py)."""
 
 import signal
 

@@ -15,7 +15,7 @@ from pathlib import Path
 
 import pytest
 from conftest import StateWatch, agent_command, launcher_exited, logs_dir, wait_for_processes
-from test_swarm import assert_matches_inproc
+from log_compare import assert_matches_inproc
 
 from agents.runconfig import RunConfig
 from bus import keys

@@ -241,7 +241,7 @@ def test_a_restarted_recorder_with_a_changed_run_json_is_refused(tmp_path):
 def test_a_node_whose_certificate_tls_refuses_is_named(tmp_path, monkeypatch, capsys):
     """Past the launcher's own check (test_secure), an expired certificate that TLS refuses
     at connect: the failure line names the node that never came."""
-    from test_secure import forge
+    from certificates import forge
 
     from deploy import run_swarm, secure
 

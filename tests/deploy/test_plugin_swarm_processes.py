@@ -7,6 +7,7 @@ import sys
 from pathlib import Path
 
 import pytest
+from log_compare import channels
 
 from agents.plugin import controller_spec, load_plugin
 from agents.runconfig import RunConfig
@@ -21,18 +22,6 @@ pytestmark = pytest.mark.processes
 
 ROOT = Path(__file__).resolve().parents[2]
 PLUGINS = ROOT / "tests" / "agents" / "plugins"
-
-
-def channels(log):
-    """Every channel but the events (their details name the clock), as (time, payload);
-    world/run decoded (its link table's keys come in the order of the route the
-    configuration took)."""
-    out = {}
-    for m in log.messages:
-        data = RunConfig.decode(m.data) if m.topic == keys.world_run("plug") else m.data
-        if m.topic not in (keys.event(log.config.run_id), "/events"):
-            out.setdefault(m.topic, []).append((m.log_time, data))
-    return out
 
 
 def config_of(path, **changes):

@@ -1,6 +1,6 @@
 """The node shell's waits on real Zenoh sessions: the world's run configuration, a
 forger's replies skipped, and a stop flag that ends the wait at once. (The direct
-callbacks are tested in test_callbacks.py.)"""
+callbacks are tested in test_callbacks_processes.py.)"""
 
 import time
 

@@ -1,0 +1,41 @@
+"""The test tree's own rules: process tests are named for it, and no test module imports
+another (shared helpers are modules of their own, without the test_ prefix)."""
+
+from __future__ import annotations
+
+import ast
+from pathlib import Path
+
+TESTS = Path(__file__).resolve().parent
+
+
+def module_marks_processes(tree: ast.Module) -> bool:
+    """Whether the module sets ``pytestmark = pytest.mark.processes`` at its top level."""
+    for node in tree.body:
+        if isinstance(node, ast.Assign) and any(
+            isinstance(t, ast.Name) and t.id == "pytestmark" for t in node.targets
+        ):
+            return "processes" in ast.unparse(node.value)
+    return False
+
+
+def test_a_module_of_process_tests_is_named_for_it():
+    wrong = []
+    for path in sorted(TESTS.rglob("test_*.py")):
+        marked = module_marks_processes(ast.parse(path.read_text(encoding="utf-8")))
+        if marked != path.stem.endswith("_processes"):
+            wrong.append(f"{path.relative_to(TESTS)}: marked {marked}")
+    assert wrong == []
+
+
+def test_no_test_module_imports_another():
+    found = []
+    for path in sorted(TESTS.rglob("*.py")):
+        for node in ast.walk(ast.parse(path.read_text(encoding="utf-8"))):
+            names = []
+            if isinstance(node, ast.Import):
+                names = [alias.name for alias in node.names]
+            elif isinstance(node, ast.ImportFrom) and node.module:
+                names = [node.module]
+            found += [f"{path.relative_to(TESTS)}: {n}" for n in names if n.startswith("test_")]
+    assert found == []
