@@ -162,7 +162,6 @@ class Method2Controller:
         return (ux, uy), telemetry
 
 
-
 def no_params(context: Context, name: str) -> None:
     if context.params:
         raise ConfigError(

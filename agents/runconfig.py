@@ -31,10 +31,22 @@ BETA_STRATEGIES = tuple(beta_strategies.STRATEGIES)  # named once, in agents/bet
 # matched and paper (agents.controllers), then the estimator study's other readings of the
 # paper's Method 2 (agents.estimators_study.READINGS, docs/methods.md)
 ESTIMATORS = (
-    "matched", "paper", "matched-body", "matched-abs-after", "matched-abs-after-body",
-    "matched-rel-before", "matched-rel-before-body", "matched-rel-after",
-    "matched-rel-after-body", "paper-body", "paper-abs-after", "paper-abs-after-body",
-    "paper-rel-before", "paper-rel-before-body", "paper-rel-after", "paper-rel-after-body",
+    "matched",
+    "paper",
+    "matched-body",
+    "matched-abs-after",
+    "matched-abs-after-body",
+    "matched-rel-before",
+    "matched-rel-before-body",
+    "matched-rel-after",
+    "matched-rel-after-body",
+    "paper-body",
+    "paper-abs-after",
+    "paper-abs-after-body",
+    "paper-rel-before",
+    "paper-rel-before-body",
+    "paper-rel-after",
+    "paper-rel-after-body",
 )
 CLOCKS = ("lockstep", "realtime")
 INITIAL_LAYOUTS = ("circle", "random")

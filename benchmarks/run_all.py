@@ -38,7 +38,10 @@ MAIN_GUARD = re.compile(r"^if __name__ == ['\"]__main__['\"]:", re.MULTILINE)
 # Sizes beyond a script's defaults: the project's benchmark sizes (N up to 100).
 FULL_ARGS = {
     "bench_swarm.py": (
-        "--agents", "3,10,30,60,100", "--cases", "lockstep,realtime,ctrl-c,callbacks"
+        "--agents",
+        "3,10,30,60,100",
+        "--cases",
+        "lockstep,realtime,ctrl-c,callbacks",
     )  # fmt: skip
 }
 QUICK_ARGS = {"bench_swarm.py": ("--agents", "3,10")}

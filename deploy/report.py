@@ -152,9 +152,7 @@ def drops(events) -> dict[str, dict[str, int]]:
     return drops
 
 
-def report_inproc(
-    args, config: RunConfig, out: Path, summary, stop: SignalFlag, tap=None
-) -> int:
+def report_inproc(args, config: RunConfig, out: Path, summary, stop: SignalFlag, tap=None) -> int:
     """The summary of an in-process run (``summary``: run_inproc's, None if it raised;
     ``tap``: the ``deploy.evaluation.SummaryTap`` that watched it)."""
     events = log_events(out, config.run_id)

@@ -243,9 +243,7 @@ def _inproc(args: argparse.Namespace, config, out: Path, stop: SignalFlag) -> in
             live = None if args.view is None else viewing.enter_context(LiveView(args.view))
             if live is not None:
                 say(f"serving /scene, /events and /metrics on {live.url}")
-            summary = run_inproc(
-                config, out, progress=not args.no_progress, live=live, watch=tap
-            )
+            summary = run_inproc(config, out, progress=not args.no_progress, live=live, watch=tap)
         except KeyboardInterrupt:
             pass
         except OSError as exc:  # the log's disk is full: one line, no traceback

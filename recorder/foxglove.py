@@ -444,7 +444,6 @@ class ReferenceViewBuilder:
 # ids) are encoded once by the SDK itself; only positions and headings are written here.
 
 
-
 def _varint_of(n: int) -> bytes:
     out = bytearray()
     while n >= 0x80:

@@ -281,8 +281,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser = argparse.ArgumentParser(
         prog="python deploy/multihost/lan.py",
         description=plain_doc(__doc__)
-        + "\n\nA library: tests/deploy/test_multihost_processes.py and benchmarks/bench_scale.py run\n"
-        "swarms across such hosts with it. On its own it checks this machine.",
+        + "\n\nA library: tests/deploy/test_multihost_processes.py and "
+        "benchmarks/bench_scale.py run\nswarms across such hosts with it. On its own it "
+        "checks this machine.",
         epilog="Exit status: 0; with --check, 1 if namespaces cannot be made here.",
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )

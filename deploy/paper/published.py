@@ -252,8 +252,14 @@ BETA: tuple[BetaRow, ...] = tuple(
 
 
 def _figure(key: str, label: str) -> Number:
-    return Number(key, "d(10)", None, "absent", _at(label),
-                  "the paper's d(s) are only in its figures, whose images its source lacks")
+    return Number(
+        key,
+        "d(10)",
+        None,
+        "absent",
+        _at(label),
+        "the paper's d(s) are only in its figures, whose images its source lacks",
+    )
 
 
 NUMBERS: tuple[Number, ...] = (

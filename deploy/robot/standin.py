@@ -127,8 +127,12 @@ def build_parser() -> argparse.ArgumentParser:
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
     add = parser.add_argument
-    add("--speak", choices=("cdr", "swarm"), required=True,
-        help="cdr: a ROS 2 robot's Odometry and Twist (CDR); swarm: the run's pose and cmd_vel")
+    add(
+        "--speak",
+        choices=("cdr", "swarm"),
+        required=True,
+        help="cdr: a ROS 2 robot's Odometry and Twist (CDR); swarm: the run's pose and cmd_vel",
+    )
     add("--odom-key", help="cdr: the key of its nav_msgs/Odometry")
     add("--cmd-key", help="cdr: the key of its geometry_msgs/Twist")
     add("--run", help="swarm: the run id")
@@ -137,19 +141,43 @@ def build_parser() -> argparse.ArgumentParser:
     add("--y", type=float, default=0.0, help="start, m (default 0)")
     add("--phi", type=float, default=0.0, help="start heading, rad (default 0)")
     add("--rate", type=float, default=30.0, help="poses a second, 0.1 to 1000 (default 30)")
-    add("--watchdog", type=float, default=0.5,
-        help="seconds without a command before it stops, 0.01 to 60 (default 0.5)")
-    add("--slip", type=float, default=Noise.slip,
+    add(
+        "--watchdog",
+        type=float,
+        default=0.5,
+        help="seconds without a command before it stops, 0.01 to 60 (default 0.5)",
+    )
+    add(
+        "--slip",
+        type=float,
+        default=Noise.slip,
         help="odometry drift: the standard deviation of each wheel-distance and turn "
-        "increment, a fraction of it (default %(default)g)")
-    add("--position-noise", type=float, default=Noise.position,
-        help="measurement noise of a reported position, m (default %(default)g)")
-    add("--heading-noise", type=float, default=Noise.heading,
-        help="measurement noise of a reported heading, rad (default %(default)g)")
-    add("--max-accel", type=float, default=MAX_ACCEL,
-        help="m/s^2 (default %(default)g, a TurtleBot3's)")
-    add("--max-turn-accel", type=float, default=MAX_TURN_ACCEL,
-        help="rad/s^2 (default %(default)g, a TurtleBot3's)")
+        "increment, a fraction of it (default %(default)g)",
+    )
+    add(
+        "--position-noise",
+        type=float,
+        default=Noise.position,
+        help="measurement noise of a reported position, m (default %(default)g)",
+    )
+    add(
+        "--heading-noise",
+        type=float,
+        default=Noise.heading,
+        help="measurement noise of a reported heading, rad (default %(default)g)",
+    )
+    add(
+        "--max-accel",
+        type=float,
+        default=MAX_ACCEL,
+        help="m/s^2 (default %(default)g, a TurtleBot3's)",
+    )
+    add(
+        "--max-turn-accel",
+        type=float,
+        default=MAX_TURN_ACCEL,
+        help="rad/s^2 (default %(default)g, a TurtleBot3's)",
+    )
     add("--seed", type=int, default=0, help="seed of the slip and the noise (default 0)")
     add("--wait", type=float, default=30.0, help="seconds to wait for the bus (default 30)")
     add_bus_options(parser, mode="client")

@@ -1,13 +1,13 @@
 """A hostile or curious node for the secure-profile tests, run as its own process.
 
-    python tests/bus/secure_probe.py connect --connect EP [--zenoh-config F] --run RUN
-        exit 0 if it reached the world (saw its liveliness token), 1 if not, printing why.
-    python tests/bus/secure_probe.py attack --connect EP [--zenoh-config F] --run RUN
-        --as-agent I --victims J,K [--forge-at K]
-        waits (30 s) for the world, subscribes to agent I's sensor, answers every reading
-        with a command for each victim (the reading's k, a large displacement), once
-        publishes a forged run-end event at step --forge-at, and leaves when the world's
-        token goes; prints one JSON line of counts.
+python tests/bus/secure_probe.py connect --connect EP [--zenoh-config F] --run RUN
+    exit 0 if it reached the world (saw its liveliness token), 1 if not, printing why.
+python tests/bus/secure_probe.py attack --connect EP [--zenoh-config F] --run RUN
+    --as-agent I --victims J,K [--forge-at K]
+    waits (30 s) for the world, subscribes to agent I's sensor, answers every reading
+    with a command for each victim (the reading's k, a large displacement), once
+    publishes a forged run-end event at step --forge-at, and leaves when the world's
+    token goes; prints one JSON line of counts.
 """
 
 from __future__ import annotations

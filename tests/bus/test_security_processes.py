@@ -234,10 +234,17 @@ def test_an_agent_without_config_asks_the_world_through_the_access_control(tmp_p
     )  # fmt: skip
     agents = [
         subprocess.Popen(
-            agent_command(i, "ask", endpoint, "--zenoh-config",
-                          str(write_config(keys_dir, f"agent-{i}", config,
-                                           tmp_path / f"agent-{i}.json5"))),
-            cwd=ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True,
+            agent_command(
+                i,
+                "ask",
+                endpoint,
+                "--zenoh-config",
+                str(write_config(keys_dir, f"agent-{i}", config, tmp_path / f"agent-{i}.json5")),
+            ),
+            cwd=ROOT,
+            stdout=subprocess.DEVNULL,
+            stderr=subprocess.PIPE,
+            text=True,
         )  # fmt: skip
         for i in range(2)
     ]

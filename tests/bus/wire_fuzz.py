@@ -23,6 +23,7 @@ REASONS = {
     "out-of-range",
 }
 
+
 @dataclass(frozen=True)
 class Map:
     """A msgpack map as its (key, value) pairs: keys may be lists or maps, as on the wire."""
@@ -81,6 +82,8 @@ values = st.recursive(
     ),
     max_leaves=12,
 )
+
+
 def mutate(draw: st.DrawFn, wire: dict, replacements=lambda name: values) -> bytes:
     """``wire`` with fields replaced (by ``replacements(name)``), removed, or with list
     items replaced, and odd keys added, in any order: a msgpack map."""
@@ -119,8 +122,6 @@ def check_accepted(record: object) -> None:
                 if isinstance(number, float):
                     assert math.isfinite(number), record
     assert type(record).decode(record.encode()) == record
-
-
 
 
 @st.composite

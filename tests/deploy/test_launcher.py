@@ -280,9 +280,7 @@ def test_convergence_notes():
     ],
 )
 def test_no_alpha_or_steps_hint_where_links_or_range_are_the_cause(links, max_range, cause):
-    config = RunConfig(
-        run_id="t", n_agents=3, links=links and links.to_wire(), max_range=max_range
-    )
+    config = RunConfig(run_id="t", n_agents=3, links=links and links.to_wire(), max_range=max_range)
     note = convergence_note(scores(141.0, 120.0, 100.0), hindrances(config))
     assert note.startswith("not formed") and cause in note, note
     assert "--alpha" not in note and "--steps" not in note, note

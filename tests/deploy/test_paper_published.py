@@ -329,8 +329,10 @@ def test_the_report_cites_the_paper_and_lists_its_claims():
     assert len(verdicts) == len(claims(plan, results))
     assert "0 of the paper's d(10) values and 5 of its per-period beta rows stand" in summary
     assert "Fig. 10 (fig:frechet_method1)" in summary
-    assert "| initial circle: radius | 15 (Section 4.1 (subsc:sim_settings)) | 15 | 15 | yes |" \
+    assert (
+        "| initial circle: radius | 15 (Section 4.1 (subsc:sim_settings)) | 15 | 15 | yes |"
         in summary
+    )
     assert "Not run for this report" in text
     with_study = compose(plan, results, replace(context(), study=STUDY))
     assert "One sentence. Two sentences." in with_study and "Not run" not in with_study

@@ -144,8 +144,13 @@ def test_zero_values_and_bad_messages():
         (state_key, 0, WorldState(0, 0.0, ((0.0, 0.0),), (0.0,), (True,), (-1,)).encode()),
         (keys.telemetry("zero", 0), 0, b"\x93\x01\x02\x03"),
         (keys.event("zero"), 0, b"{}"),
-        (state_key, 0, WorldState(0, 0.0, ((0.0, 0.0), (1.0, 0.0), (nan, 0.0)), (0.0,) * 3,
-                                  (True,) * 3, (-1,) * 3).encode()),  # fmt: skip
+        (
+            state_key,
+            0,
+            WorldState(
+                0, 0.0, ((0.0, 0.0), (1.0, 0.0), (nan, 0.0)), (0.0,) * 3, (True,) * 3, (-1,) * 3
+            ).encode(),
+        ),  # fmt: skip
     ]
     for k, pos, heading, real in (
         (0, ((0.0, 0.0), (1.0, 0.0), (0.0, 1.0)), None, None),

@@ -61,9 +61,7 @@ def reference_file(compression: CompressionType, chunked: bool = True, lean: boo
             use_statistics=False,
             use_summary_offsets=False,
         )
-    writer = Writer(
-        out, chunk_size=120, compression=compression, use_chunking=chunked, **summary
-    )
+    writer = Writer(out, chunk_size=120, compression=compression, use_chunking=chunked, **summary)
     writer.start(profile="", library="test")
     writer.add_metadata("run", {"config": "{}"})
     schema = writer.register_schema("s", "jsonschema", b'{"type": "object"}')

@@ -147,8 +147,10 @@ def test_a_changed_alpha_commands_otherwise(tmp_path):
         (["--drive-agent", "x"], "an agent index or 'all'"),
         (["--drive-agent", "0", "--set", "alpah=0.1"], "unknown fields alpah"),
         (["--drive-agent", "0", "--set", "beta=sometimes"], "beta"),
-        (["--drive-agent", "0", "--set", "beta=achievement-increase"],
-         "--set beta=...: the new agents run Method 1, which has no beta"),
+        (
+            ["--drive-agent", "0", "--set", "beta=achievement-increase"],
+            "--set beta=...: the new agents run Method 1, which has no beta",
+        ),
         (["--drive-agent", "0", "--set", "estimator=paper"], "Method 1, which has no estimator"),
         (["--drive-agent", "0", "--set", "alpha=-1"], "alpha"),
         (["--drive-agent", "0", "--set", "alpha"], "KEY=VALUE"),

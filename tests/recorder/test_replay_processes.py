@@ -133,7 +133,8 @@ def test_from_to_and_topics_select_what_they_say(log3):
         (t, d)
         for t, d in recorded(log3)
         if t == f"swarm/{RUN}/world/run"  # always sent (docs/replay.md), whatever --topics
-        or t.startswith(f"swarm/{RUN}/agent/1/") and 30 <= message_step(d) <= 60
+        or t.startswith(f"swarm/{RUN}/agent/1/")
+        and 30 <= message_step(d) <= 60
     ]
     assert {t.rsplit("/", 1)[1] for t, _ in expected} == {"run", "sensor", "cmd", "telemetry"}
     assert sorted({message_step(d) for _, d in expected} - {None}) == list(range(30, 61))
