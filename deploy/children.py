@@ -28,36 +28,24 @@ FALLOC_FL_KEEP_SIZE = 1
 TAIL_RESERVE = 64 * 1024  # bytes kept free for a node's last lines on a full disk
 
 
-def _libc_prctl() -> Callable[..., int] | None:
+def _load_libc() -> ctypes.CDLL | None:
+    """Linux's C library with the signatures of prctl and fallocate set; None elsewhere."""
     if not sys.platform.startswith("linux"):
         return None
     try:
         libc = ctypes.CDLL(ctypes.util.find_library("c") or None, use_errno=True)
     except OSError:
         return None
-    prctl = libc.prctl
-    prctl.argtypes = [ctypes.c_int, ctypes.c_ulong, ctypes.c_ulong, ctypes.c_ulong, ctypes.c_ulong]
-    prctl.restype = ctypes.c_int
-    return prctl
+    libc.prctl.argtypes = [ctypes.c_int, *[ctypes.c_ulong] * 4]
+    libc.prctl.restype = ctypes.c_int
+    libc.fallocate.argtypes = [ctypes.c_int, ctypes.c_int, ctypes.c_long, ctypes.c_long]
+    libc.fallocate.restype = ctypes.c_int
+    return libc
 
 
-_PRCTL = _libc_prctl()
-
-
-def _libc_fallocate() -> Callable[..., int] | None:
-    if not sys.platform.startswith("linux"):
-        return None
-    try:
-        libc = ctypes.CDLL(ctypes.util.find_library("c") or None, use_errno=True)
-    except OSError:
-        return None
-    fallocate = libc.fallocate
-    fallocate.argtypes = [ctypes.c_int, ctypes.c_int, ctypes.c_long, ctypes.c_long]
-    fallocate.restype = ctypes.c_int
-    return fallocate
-
-
-_FALLOCATE = _libc_fallocate()
+LIBC = _load_libc()
+_PRCTL = LIBC.prctl if LIBC is not None else None
+_FALLOCATE = LIBC.fallocate if LIBC is not None else None
 
 
 def reserve_tail(f: IO[str], size: int = TAIL_RESERVE) -> None:

@@ -43,7 +43,7 @@ from collections.abc import Callable, Mapping
 from typing import IO
 
 from bus.shell import log
-from deploy.children import PR_SET_PDEATHSIG, spawn
+from deploy.children import LIBC, PR_SET_PDEATHSIG, spawn
 
 PR_SET_CHILD_SUBREAPER = 36
 PR_GET_CHILD_SUBREAPER = 37
@@ -55,30 +55,14 @@ class WarmStartError(Exception):
     """The warm parent cannot start an agent (the launcher then starts it with exec)."""
 
 
-def _libc() -> ctypes.CDLL | None:
-    if not sys.platform.startswith("linux"):
-        return None
-    try:
-        libc = ctypes.CDLL(ctypes.util.find_library("c") or None, use_errno=True)
-    except OSError:
-        return None
-    libc.prctl.argtypes = [ctypes.c_int, ctypes.c_ulong, ctypes.c_ulong, ctypes.c_ulong,
-                           ctypes.c_ulong]  # fmt: skip
-    libc.prctl.restype = ctypes.c_int
-    return libc
-
-
-_LIBC = _libc()
-
-
 def set_subreaper(on: bool) -> bool | None:
     """Make this process a child subreaper (or not); its previous state, None if it cannot."""
-    if _LIBC is None:
+    if LIBC is None:
         return None
     was = ctypes.c_int(0)
-    if _LIBC.prctl(PR_GET_CHILD_SUBREAPER, ctypes.addressof(was), 0, 0, 0) != 0:
+    if LIBC.prctl(PR_GET_CHILD_SUBREAPER, ctypes.addressof(was), 0, 0, 0) != 0:
         return None
-    if _LIBC.prctl(PR_SET_CHILD_SUBREAPER, int(on), 0, 0, 0) != 0:
+    if LIBC.prctl(PR_SET_CHILD_SUBREAPER, int(on), 0, 0, 0) != 0:
         return None
     return bool(was.value)
 
@@ -137,8 +121,8 @@ def _agent(args: list[str], log_fd: int, launcher: int, gate: int) -> None:
         deadline = time.monotonic() + ADOPTED_WITHIN
         while os.getppid() != launcher and time.monotonic() < deadline:
             time.sleep(0.001)  # the kernel reparents just after the intermediate's files close
-        if _LIBC is not None and os.getppid() == launcher:
-            _LIBC.prctl(PR_SET_PDEATHSIG, int(signal.SIGTERM), 0, 0, 0)
+        if LIBC is not None and os.getppid() == launcher:
+            LIBC.prctl(PR_SET_PDEATHSIG, int(signal.SIGTERM), 0, 0, 0)
         if os.getppid() != launcher:  # the launcher died meanwhile, or never adopted it
             os._exit(1)
         code = run_agent(args)
