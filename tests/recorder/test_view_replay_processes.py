@@ -31,8 +31,11 @@ def test_a_replay_serves_the_scenes_the_log_holds(tmp_path):
     )  # fmt: skip
     try:
         got = scenes(f"ws://127.0.0.1:{port}", config.steps + 1, timeout=60)
-    finally:
-        _, stderr = replay.communicate(timeout=60)
+    except BaseException:  # a replay that waits for a subscriber would wait for ever
+        replay.kill()
+        replay.communicate()
+        raise
+    _, stderr = replay.communicate(timeout=60)
     assert replay.returncode == 0, stderr
     assert f"serving /scene, /events and /metrics on ws://127.0.0.1:{port}" in stderr
     check_increasing(got, 3)
