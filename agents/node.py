@@ -31,7 +31,7 @@ from agents.runconfig import RunConfig, config_difference
 from agents.window import STEP_WINDOW, StepWindow
 from bus import keys
 from bus.callbacks import direct
-from bus.errors import MessageError
+from bus.errors import BusError, MessageError
 from bus.messages import Event, Sensor
 from bus.session import BusConfig, SessionError, describe, node_zid, open_session
 from bus.shell import DropCounts, fetch_run_config, log, open_when_ready, reliable_publisher
@@ -56,6 +56,9 @@ EXIT_ID_TAKEN = 4  # another process holds this agent's index (its node id)
 # gives up: more than a link lease (10 s), so that a restarted agent outlasts the transport
 # of a predecessor that froze before it died
 ID_TAKEN_WAIT = 12.0
+# seconds an agent with --config waits for the world's world/run to compare it with: the
+# emulated world answers at once; a rover's driver, which need not, costs this much
+CONFIG_CHECK_WAIT = 3.0
 
 
 def open_agent_session(
@@ -254,6 +257,21 @@ class AgentLoop:
             self.report(json.dumps(new, separators=(",", ":")))
 
 
+def world_difference(session: zenoh.Session, cfg: AgentNodeConfig, stop: StopFlag) -> str | None:
+    """How ``cfg.run_config`` differs from the configuration the world answers on
+    ``world/run``; None where it is the same, or where nothing answers within
+    CONFIG_CHECK_WAIT (a rover's driver is a world that need not serve it)."""
+    try:
+        worlds = fetch_run_config(
+            session, cfg.run, min(cfg.wait, CONFIG_CHECK_WAIT), stop, decode=RunConfig.decode
+        )
+    except Stopped:
+        raise
+    except BusError:
+        return None
+    return config_difference(cfg.run_config, worlds, "the world's")
+
+
 def main(cfg: AgentNodeConfig) -> int:
     name = f"agent {cfg.agent}"
     stop = StopFlag.install()
@@ -266,14 +284,16 @@ def main(cfg: AgentNodeConfig) -> int:
     if session is None:
         return EXIT_ID_TAKEN
     with session:
-        worlds = fetch_run_config(
-            session, cfg.run, cfg.wait, stop, on_wait=waiting, decode=RunConfig.decode
-        )
-        run_config = cfg.run_config or worlds
-        differs = config_difference(run_config, worlds, "the world's")
-        if differs:  # a changed --config file: not the run the world runs
-            log(name, f"refused: --config is not the world's run configuration: {differs}")
-            return EXIT_WRONG_RUN
+        if cfg.run_config is None:
+            run_config = fetch_run_config(
+                session, cfg.run, cfg.wait, stop, on_wait=waiting, decode=RunConfig.decode
+            )
+        else:
+            run_config = cfg.run_config
+            differs = world_difference(session, cfg, stop)
+            if differs:  # a changed --config file: not the run the world runs
+                log(name, f"refused: --config is not the world's run configuration: {differs}")
+                return EXIT_WRONG_RUN
         if cfg.agent >= run_config.n_agents:
             log(name, f"no agent {cfg.agent} in a run of {run_config.n_agents}")
             return EXIT_WRONG_RUN

@@ -77,11 +77,12 @@ def test_a_missed_speed_bar_is_a_figure_a_wrong_value_a_failure(capsys):
     assert "FAIL  identical values" in capsys.readouterr().out
 
 
-def test_every_missed_speed_bar_says_slow_as_the_readme_does():
-    """The README: "A missed speed bar prints `SLOW`". Each script with --strict (its bars)
-    prints SLOW for a missed one, and no other word for it (BELOW, MISSED, over the bar)."""
-    readme = (BENCH.parent / "README.md").read_text()
-    assert "A missed speed bar prints `SLOW`" in readme
+def test_every_missed_speed_bar_says_slow_as_the_docs_do():
+    """docs/speed.md: "A missed speed bar prints `SLOW`". Each script with --strict (its
+    bars) prints SLOW for a missed one, and no other word for it (BELOW, MISSED, over the
+    bar)."""
+    page = (BENCH.parent / "docs" / "speed.md").read_text()
+    assert "A missed speed bar prints `SLOW`" in page
     with_bars = [p for p in sorted(BENCH.glob("*.py")) if '"--strict"' in p.read_text()]
     assert len(with_bars) >= 5, with_bars
     for path in with_bars:
