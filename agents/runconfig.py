@@ -89,7 +89,12 @@ MAX_PARAMS = 64
 
 
 class RunConfigError(AgentsError, ValueError):
-    """A run configuration value out of its range."""
+    """A run configuration value out of its range; ``field`` names it where one field is
+    at fault (None for a file that does not read, or unknown fields)."""
+
+    def __init__(self, message: str, field: str | None = None) -> None:
+        super().__init__(message)
+        self.field = field
 
 
 def _default_shape() -> dict[str, Any]:
@@ -138,7 +143,7 @@ def check_controller(
     share them); RunConfigError naming the field."""
 
     def bad(name: str, value: object, why: str) -> RunConfigError:
-        return RunConfigError(f"run configuration: {name} = {short_repr(value)}: {why}")
+        return RunConfigError(f"run configuration: {name} = {short_repr(value)}: {why}", name)
 
     if not _is_int(method) or method not in METHODS:
         raise bad("method", method, "must be 1 or 2")
@@ -218,7 +223,7 @@ class RunConfig:
     def __post_init__(self) -> None:
         def bad(name: str, why: str) -> RunConfigError:
             value = short_repr(getattr(self, name))
-            return RunConfigError(f"run configuration: {name} = {value}: {why}")
+            return RunConfigError(f"run configuration: {name} = {value}: {why}", name)
 
         if not isinstance(self.kinematics, str) or self.kinematics not in KINEMATICS:
             raise bad("kinematics", f"must be one of {', '.join(KINEMATICS)}")

@@ -10,7 +10,6 @@ from __future__ import annotations
 import argparse
 import json
 import math
-import re
 import tempfile
 from pathlib import Path
 
@@ -525,7 +524,7 @@ def run_config(
     try:
         config = RunConfig(**{**fields, "max_step": args.max_step, **extra})
     except RunConfigError as exc:
-        fail(parser, f"{_option_of(str(exc))}{exc}")
+        fail(parser, f"{_option_of(exc.field)}{exc}")
     try:  # its factory checks its parameters: a bad one stops the run before it starts
         create_controller(config, 0, plugin=plugin)
     except AgentsError as exc:
@@ -579,10 +578,8 @@ ROVER_FIELDS = tuple(name for name in WIRE_OPTIONAL if name not in PLUGIN_FIELDS
 OPTION_OF_FIELD = {"n_agents": "--agents", "run_id": "--run-id"}
 
 
-def _option_of(message: str) -> str:
-    """``--frame-spread: `` for a RunConfig message about ``frame_spread``, else ``""``."""
-    match = re.match(r"run configuration: (\w+) ", message)
-    if match is None:
+def _option_of(field: str | None) -> str:
+    """``--frame-spread: `` for the RunConfig field ``frame_spread``, ``""`` for None."""
+    if field is None:
         return ""
-    name = match.group(1)
-    return f"{OPTION_OF_FIELD.get(name, '--' + name.replace('_', '-'))}: "
+    return f"{OPTION_OF_FIELD.get(field, '--' + field.replace('_', '-'))}: "
