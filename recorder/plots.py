@@ -224,7 +224,7 @@ def plot_trajectories(evaluations: Sequence[Evaluation], path: str | Path) -> Pa
             ScalarMappable(norm=norm, cmap=cmap), ax=axes, shrink=0.85, pad=0.01, aspect=30
         )
         bar.set_label("agent", fontsize="small")
-        bar.set_ticks(_agent_ticks(n))
+        bar.set_ticks(agent_ticks(n))
         bar.ax.tick_params(labelsize="x-small")
         subfigure.suptitle(_label(evaluation), fontsize="medium")
     figure.suptitle(
@@ -235,7 +235,7 @@ def plot_trajectories(evaluations: Sequence[Evaluation], path: str | Path) -> Pa
     return _save(figure, path)
 
 
-def _agent_ticks(n: int) -> list[int]:
+def agent_ticks(n: int) -> list[int]:
     """At most about 10 integer ticks from 0 to n - 1, the last agent included."""
     step = max(1, math.ceil(n / 10))
     ticks = list(range(0, n, step))

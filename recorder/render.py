@@ -60,7 +60,7 @@ from agents.shapes import shape_from_spec
 from recorder.errors import EvaluationError, RecorderError
 from recorder.log import LogReader, check_input, read_log, real_path
 from recorder.metric import PeriodScore, evaluate_log, metric_topics, run_data, run_label
-from recorder.plots import SHAPE_SAMPLES, _agent_ticks, agent_colours
+from recorder.plots import SHAPE_SAMPLES, agent_colours, agent_ticks
 
 EXIT_ERROR = 2
 EXIT_INTERRUPTED = 130
@@ -258,7 +258,7 @@ class Frames:
             ScalarMappable(norm=norm, cmap=cmap), ax=ax, shrink=0.9, pad=0.02, aspect=30
         )
         bar.set_label("agent i")
-        bar.set_ticks(_agent_ticks(n))
+        bar.set_ticks(agent_ticks(n))
         handles = [
             Line2D([], [], color="k", ls="--", lw=1.0, label="desired shape (fit of the period)"),
             Line2D([], [], color="none", marker="o", mfc="none", mec="0.3",

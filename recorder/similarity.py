@@ -148,11 +148,6 @@ class Fit:
     d_start: float  # the mean distance at the Umeyama fit
 
 
-def mean_distance(traj: np.ndarray, gamma: np.ndarray, transform: Similarity) -> float:
-    """(1/N) sum_i d_F(traj_i, transform(gamma_i)), traj and gamma (N, m, 2)."""
-    return float(np.mean(agent_distances(traj, gamma, transform)))
-
-
 def agent_distances(traj: np.ndarray, gamma: np.ndarray, transform: Similarity) -> np.ndarray:
     """d_F(traj_i, transform(gamma_i)) for each agent i, (N,)."""
     from recorder.frechet import checked_batches, frechet_similar  # numba: when scoring

@@ -215,8 +215,3 @@ def band(values: Iterable[float | None]) -> tuple[float, float, float] | None:
     if not finite:
         return None
     return statistics.median(finite), min(finite), max(finite)
-
-
-def final_d(results: dict[int, RunResult]) -> list[float | None]:
-    """d of each seed's last period."""
-    return [r.d[-1] if r.d else None for r in results.values()]
