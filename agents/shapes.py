@@ -314,7 +314,7 @@ class PolylineShape(Shape):
             if not all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in p):
                 raise ShapeError(f"polyline {self.name!r}: point {j} is not two numbers")
             if not (_is_finite(p[0]) and _is_finite(p[1])):
-                raise ShapeError(f"polyline {self.name!r}: point {j} is not finite: {p!r}")
+                raise ShapeError(f"polyline {self.name!r}: point {j} is not finite: {str(p)[:60]}")
             x, y = float(p[0]), float(p[1])
             if not verts or (x, y) != verts[-1]:  # repeated points add no segment
                 verts.append((x, y))
