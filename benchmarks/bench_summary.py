@@ -96,9 +96,9 @@ def summary_cost(case: str, folder: Path, steps: int, pairs: int) -> float:
         baseline="the bar",
         baseline_value=BARS[case],
     )
-    verdict = "ok" if ratio <= BARS[case] else "OVER"
+    verdict = "ok" if ratio <= BARS[case] else "SLOW"
     print(
-        f"  median {ratio:.2f}x ({verdict} the bar of {BARS[case]:.2f}x); CPU time "
+        f"  median {ratio:.2f}x ({verdict}: the bar is {BARS[case]:.2f}x); CPU time "
         f"{statistics.median(cpu_ratios):.2f}x (what the wall-clock ratio tends to on an "
         "idle machine, less what the thread overlaps)"
     )
@@ -151,7 +151,7 @@ def first_evaluation(folder: Path) -> float:
     )
     print(
         f"  first {first:.2f} s, second {second:.2f} s: {ratio:.2f}x "
-        f"({'ok' if ratio <= BARS['first'] else 'OVER'} the bar of {BARS['first']}x); "
+        f"({'ok' if ratio <= BARS['first'] else 'SLOW'}: the bar is {BARS['first']}x); "
         f"with an empty cache (no kernels compiled at install) {cold:.2f} s, "
         f"{cold / second:.2f}x"
     )
