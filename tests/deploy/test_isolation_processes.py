@@ -94,12 +94,13 @@ def test_a_second_process_with_an_agents_index_is_refused(tmp_path):
     """A second ``python -m agents --id 2`` joins the running run: the hub refuses its node
     id (agent 2 holds it), it tells the world and exits 4; the world names it in an event
     and the summary, and the run's states are the clean run's. The run outlasts the
-    second agent's 12 s of tries (ID_TAKEN_WAIT) even on an idle machine."""
+    second agent's 12 s of tries (ID_TAKEN_WAIT) even on an idle machine: 30,000 steps
+    (12,000 ended first once, at about 1,000 steps a second)."""
     port = free_tcp_port()
     out = tmp_path / "run.mcap"
     launcher = subprocess.Popen(
         [sys.executable, str(RUN_SWARM), "--agents", "5", "--method", "2", "--seed", "3",
-         "--steps", "12000", "--run-id", "t", "--out", str(out), "--no-progress", "--no-eval",
+         "--steps", "30000", "--run-id", "t", "--out", str(out), "--no-progress", "--no-eval",
          "--endpoint", f"tcp/127.0.0.1:{port}"],
         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=tmp_path,
     )  # fmt: skip
@@ -111,7 +112,7 @@ def test_a_second_process_with_an_agents_index_is_refused(tmp_path):
                           str(logs_dir(out) / "run.json")),
             capture_output=True, text=True, timeout=60,
         )  # fmt: skip
-        stdout, stderr = launcher.communicate(timeout=120)
+        stdout, stderr = launcher.communicate(timeout=400)
     finally:
         if launcher.poll() is None:
             launcher.kill()
@@ -125,7 +126,7 @@ def test_a_second_process_with_an_agents_index_is_refused(tmp_path):
     assert [(e.kind, e.agent) for e in events if e.kind == "agent-refused"] == [
         ("agent-refused", 2)
     ]
-    config = RunConfig(run_id="t", n_agents=5, method=2, steps=12000, seed=3)
+    config = RunConfig(run_id="t", n_agents=5, method=2, steps=30000, seed=3)
     run_inproc(config, tmp_path / "inproc.mcap")
     assert [s.encode() for s in log.states()] == [
         s.encode() for s in read_log(tmp_path / "inproc.mcap").states()
