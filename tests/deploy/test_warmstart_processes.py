@@ -71,8 +71,9 @@ def test_forked_agents_are_the_launchers_children_with_their_own_logs_and_restar
         if launcher.poll() is None:
             launcher.kill()
             launcher.communicate()
-    assert launcher.returncode == 0, (stdout, stderr)
+    assert launcher.returncode == 3, (stdout, stderr)  # done, with a lost agent
     assert "agent-2 died (killed by SIGKILL)" in stderr and "restarted: agent-2 1x" in stdout
+    assert "lost agents: 2 at step " in stdout and ", back at step " in stdout, stdout
     logs = logs_dir(out)
     for i in range(N):
         text = (logs / f"agent-{i}.log").read_text()
