@@ -16,9 +16,11 @@ what the summary adds to a run.
 
 from __future__ import annotations
 
+import threading
 from collections.abc import Callable, Iterable
-from concurrent.futures import Future, ThreadPoolExecutor
+from concurrent.futures import Future
 from pathlib import Path
+from typing import TypeVar
 
 from agents.runconfig import RunConfig
 from agents.shapes import shape_from_spec
@@ -27,6 +29,7 @@ from deploy.summary import Scores
 from recorder.errors import RecorderError
 from recorder.log import LogMessage, RunLog, read_log
 
+T = TypeVar("T")
 MAX_EVAL_AGENTS = 1000  # above it, a period takes seconds: say how to score it instead
 BIG_LOG_BYTES = 50_000_000  # above it, say that the log is being read
 _INT = {0xCC: 1, 0xCD: 2, 0xCE: 4, 0xCF: 8}  # msgpack's unsigned integers: bytes that follow
@@ -113,7 +116,6 @@ class SummaryTap:
         self._next = 0  # the step of the next state, while they come in order
         self._regular = True  # every state in step order, each payload's step read
         self.first: Future | None = None
-        self._pool: ThreadPoolExecutor | None = None
 
     def __call__(self, topic: str, log_time: int, payload: bytes) -> None:
         if topic not in self._topics:
@@ -127,8 +129,7 @@ class SummaryTap:
             self._next = k + 1
             if k == self._first_end and self._regular:
                 # every message of the first period's steps is written: score it now
-                self._pool = ThreadPoolExecutor(max_workers=1)
-                self.first = self._pool.submit(_score_first, self.config, list(self.messages))
+                self.first = in_background(_score_first, self.config, list(self.messages))
         if k in self._wanted:
             self.messages.append(LogMessage(topic, log_time, payload))
 
@@ -138,8 +139,24 @@ class SummaryTap:
         return bool(self.periods) and self._regular and self._next == self.config.steps + 1
 
     def close(self) -> None:
-        if self._pool is not None:
-            self._pool.shutdown(wait=False, cancel_futures=True)
+        """Nothing to wait for: the first period's scoring runs on a daemon thread."""
+
+
+def in_background(fn: Callable[..., T], *args: object) -> Future[T]:
+    """``fn(*args)`` on a daemon thread, as a Future: a signal to the caller stops the
+    summary at once, and a kernel that numba is still compiling does not hold the exit
+    (a ThreadPoolExecutor's threads are joined at exit)."""
+    future: Future[T] = Future()
+    future.set_running_or_notify_cancel()
+
+    def run() -> None:
+        try:
+            future.set_result(fn(*args))
+        except BaseException as exc:  # handed to whoever asks for the result
+            future.set_exception(exc)
+
+    threading.Thread(target=run, daemon=True, name="d(s)").start()
+    return future
 
 
 def _score_first(config: RunConfig, messages: list[LogMessage]):
@@ -205,8 +222,8 @@ def _shown_scores(
             raise EvaluationSkipped("d(s): evaluation stopped")
         return score_period(shape, period)
 
-    with ThreadPoolExecutor(max_workers=max(1, len(chosen))) as pool:  # the kernels free the GIL
-        return done + list(pool.map(one, chosen))
+    futures = [in_background(one, period) for period in chosen]  # the kernels free the GIL
+    return done + [future.result() for future in futures]
 
 
 def _all_periods(log: RunLog, progress: bool):
