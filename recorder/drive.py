@@ -498,6 +498,11 @@ def drive(cfg: DriveConfig, stop: StopFlag) -> int:
                     session.declare_subscriber(keys.telemetry(run, i), answers.on_telemetry(i))
                 )
             token = session.liveliness().declare_token(keys.world_token(run))
+            # the world of this private bus: the new nodes' --config is its world/run
+            run_key, run_payload = keys.world_run(run), cfg.new_config.encode()
+            served = session.declare_queryable(
+                run_key, lambda query: query.reply(run_key, run_payload)
+            )
             nodes = Nodes(cfg, Path(tmp))
             try:
                 _wait_for_tokens(session, cfg, nodes, stop)
@@ -505,6 +510,7 @@ def drive(cfg: DriveConfig, stop: StopFlag) -> int:
                 log(NAME, f"fed {published} readings to {len(cfg.agents)} new node(s)")
             finally:
                 token.undeclare()  # the nodes stop: the world is gone
+                served.undeclare()
                 nodes.stop()
                 for sub in subs:
                     sub.undeclare()
