@@ -1,6 +1,7 @@
 """The offline tools' command lines on hostile logs (issue 19 item 10), each a real
 process: it ends in seconds with exit status 0 and its notes, or 2 and one line, never
-a traceback, and its peak memory stays bounded (measured by wait4)."""
+a traceback, and its peak memory stays bounded (its own VmHWM: wait4's ru_maxrss would
+count the RSS this test process had when it forked the tool)."""
 
 import os
 import subprocess
@@ -16,6 +17,19 @@ pytestmark = pytest.mark.processes
 
 MEMORY = 700 * 2**20  # bytes of peak RSS: the interpreter, numpy, numba, the log
 SECONDS = 120  # far above what each takes (seconds), far below what some took before (hours)
+# ``python -m MODULE ARGS`` that writes its peak RSS (kB, VmHWM: this process's own since
+# its exec, where ru_maxrss also counts its parent's at the fork) to $HWM_FILE at exit
+WITH_HWM = (
+    "import atexit, os, runpy, sys\n"
+    "def hwm():\n"
+    "    with open('/proc/self/status') as f:\n"
+    "        kb = next(line.split()[1] for line in f if line.startswith('VmHWM:'))\n"
+    "    with open(os.environ['HWM_FILE'], 'w') as f:\n"
+    "        f.write(kb)\n"
+    "atexit.register(hwm)\n"
+    "sys.argv = sys.argv[1:]\n"
+    "runpy.run_module(sys.argv[0], run_name='__main__', alter_sys=True)\n"
+)
 
 
 @pytest.fixture(scope="module")
@@ -27,23 +41,29 @@ def peak(args):
     """(exit status, stdout, stderr) of ``python -m ARGS``, checking what every case must
     hold: an end within SECONDS, no traceback, a peak RSS under MEMORY."""
     start = time.monotonic()
-    with tempfile.TemporaryFile() as out, tempfile.TemporaryFile() as err:
+    with (
+        tempfile.TemporaryFile() as out,
+        tempfile.TemporaryFile() as err,
+        tempfile.TemporaryDirectory() as folder,
+    ):
+        hwm_file = os.path.join(folder, "hwm")
         process = subprocess.Popen(
-            [sys.executable, "-m", *map(str, args)], stdout=out, stderr=err,
-            stdin=subprocess.DEVNULL,
+            [sys.executable, "-c", WITH_HWM, *map(str, args)], stdout=out, stderr=err,
+            stdin=subprocess.DEVNULL, env={**os.environ, "HWM_FILE": hwm_file},
         )  # fmt: skip
         deadline = threading.Timer(SECONDS, process.kill)  # by its pid: this test's own
         deadline.start()
         try:
-            _pid, status, usage = os.wait4(process.pid, 0)
+            process.wait()
         finally:
             deadline.cancel()
-        process.returncode = os.waitstatus_to_exitcode(status)
         out.seek(0), err.seek(0)
         stdout, stderr = out.read().decode(), err.read().decode()
+        with open(hwm_file) as f:
+            peak_kb = int(f.read())
     assert time.monotonic() - start < SECONDS
     assert "Traceback" not in stderr, stderr
-    assert usage.ru_maxrss * 1024 < MEMORY, usage.ru_maxrss
+    assert peak_kb * 1024 < MEMORY, peak_kb
     return process.returncode, stdout, stderr
 
 
