@@ -107,6 +107,8 @@ def test_a_second_process_with_an_agents_index_is_refused(tmp_path):
     second = None
     try:
         wait_for_processes(logs_dir(out), ["world", "recorder", "agent-2"], launcher)
+        with StateWatch(port, "t", unless=launcher_exited(launcher)) as watch:
+            watch.wait_step(10)  # agent 2 holds its id: the world steps only with every agent
         second = subprocess.run(
             agent_command(2, "t", f"tcp/127.0.0.1:{port}", "--config",
                           str(logs_dir(out) / "run.json")),
@@ -140,7 +142,9 @@ def test_an_agent_that_loses_a_live_world_waits_rejoins_and_is_named(tmp_path):
     3; a SIGTERM'd agent under --restart agents (exit 0) is restarted all the same."""
     port, out = free_tcp_port(), tmp_path / "run.mcap"
     launcher = subprocess.Popen(
-        [sys.executable, str(RUN_SWARM), "--agents", "3", "--steps", "15000", "--run-id", "t",
+        # 60,000 steps: the run outlasts the 12 s freeze and the reconnection on an idle
+        # machine (15,000 ended first in CI, at about 1,500 steps a second)
+        [sys.executable, str(RUN_SWARM), "--agents", "3", "--steps", "60000", "--run-id", "t",
          "--out", str(out), "--no-progress", "--no-eval", "--restart", "agents",
          "--endpoint", f"tcp/127.0.0.1:{port}"],
         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=tmp_path,
@@ -157,7 +161,7 @@ def test_an_agent_that_loses_a_live_world_waits_rejoins_and_is_named(tmp_path):
             time.sleep(12.0)
             os.kill(frozen.pid, signal.SIGCONT)
             watch.wait(lambda s: s.k > lost.k and s.alive[1], "agent 1 back", timeout=60)
-        stdout, stderr = launcher.communicate(timeout=120)
+        stdout, stderr = launcher.communicate(timeout=600)
     finally:
         if frozen is not None and frozen.running():
             os.kill(frozen.pid, signal.SIGCONT)
