@@ -29,8 +29,8 @@ from __future__ import annotations
 import json
 import math
 import os
+import threading
 from collections.abc import Callable
-from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -488,6 +488,45 @@ class Evaluation:
         return tuple(notes)
 
 
+def _in_threads(fn: Callable[[Period], PeriodScore], periods: list[Period], workers: int):
+    """``[fn(p) for p in periods]`` in ``workers`` daemon threads, in the order given.
+
+    The caller waits in ``Thread.join``, which a Ctrl-C interrupts cleanly: in
+    concurrent.futures it waits in a Condition, and a KeyboardInterrupt that lands inside
+    one can leave its lock broken ("release unlocked lock" in place of the interrupt).
+    Daemon threads do not hold the exit of an interrupted process either; after an
+    interrupt or a failure no further period is started.
+    """
+    scores: list[PeriodScore | None] = [None] * len(periods)
+    failures: list[BaseException] = []
+    jobs = iter(range(len(periods)))
+    take = threading.Lock()
+
+    def work() -> None:
+        while not failures:
+            with take:
+                j = next(jobs, None)
+            if j is None:
+                return
+            try:
+                scores[j] = fn(periods[j])
+            except BaseException as exc:  # handed to the caller below
+                failures.append(exc)
+
+    threads = [threading.Thread(target=work, daemon=True, name="d(s)") for _ in range(workers)]
+    for thread in threads:
+        thread.start()
+    try:
+        for thread in threads:
+            thread.join()
+    except BaseException as exc:  # Ctrl-C: the workers start nothing more
+        failures.append(exc)
+        raise
+    if failures:
+        raise failures[0]
+    return scores
+
+
 def evaluate_log(
     log: RunLog,
     *,
@@ -532,11 +571,5 @@ def evaluate_log(
     if workers == 1 or len(periods) == 1:
         scores = [one(p) for p in periods]
     else:
-        pool = ThreadPoolExecutor(max_workers=min(workers, len(periods)))
-        try:
-            scores = list(pool.map(one, periods))
-        except BaseException:  # Ctrl-C too: drop the periods not started, then re-raise
-            pool.shutdown(wait=False, cancel_futures=True)
-            raise
-        pool.shutdown()
+        scores = _in_threads(one, periods, min(workers, len(periods)))
     return Evaluation(run=run, resample=resample, scores=tuple(scores))
