@@ -1,11 +1,16 @@
-"""Command-line helpers shared by every node: bus options and a parser whose errors are
-one line (agents.cli has the --config FILE option)."""
+"""Command-line helpers shared by every node and tool: bus options, a parser whose errors
+are one line, printing that survives a closed pipe, and reading a JSON file (agents.cli
+has the --config FILE option)."""
 
 from __future__ import annotations
 
 import argparse
+import json
+import os
 import re
-from typing import NoReturn
+import sys
+from pathlib import Path
+from typing import NoReturn, TextIO
 
 from bus.errors import BusError
 from bus.session import BusConfig
@@ -20,10 +25,54 @@ def plain_doc(doc: str) -> str:
 
 
 class OneLineErrors(argparse.ArgumentParser):
-    """A bad option is one line on stderr, exit 2 (not a usage text of many options)."""
+    """A bad option is one line on stderr, exit 2 (not a usage text of many options);
+    ``name`` (default: ``prog``) begins the line, as in ``evaluate: error: ...``."""
+
+    def __init__(self, *args: object, name: str | None = None, **kwargs: object) -> None:
+        super().__init__(*args, **kwargs)  # type: ignore[arg-type]
+        self.name = name or self.prog
 
     def error(self, message: str) -> NoReturn:
-        self.exit(2, f"{self.prog}: error: {message} (see --help)\n")
+        self.exit(2, f"{self.name}: error: {message} (see --help)\n")
+
+
+def print_quietly(text: str = "", file: TextIO | None = None) -> bool:
+    """``print(text, flush=True)``; False, and quietly, where the reader has gone
+    (``... | head -1``): the stream is then pointed at /dev/null, so that later writes
+    and the interpreter's final flush go nowhere rather than raise again."""
+    stream = sys.stdout if file is None else file
+    try:
+        print(text, file=stream, flush=True)
+    except (BrokenPipeError, ValueError, OSError):  # ValueError: the stream is closed
+        try:
+            devnull = os.open(os.devnull, os.O_WRONLY)
+            os.dup2(devnull, stream.fileno())
+            os.close(devnull)
+        except (OSError, ValueError):
+            pass
+        return False
+    return True
+
+
+class JsonFileError(ValueError):
+    """A JSON file that cannot be read or parsed; the message names the file and why.
+    Callers raise their own package's error from it."""
+
+
+def read_json(path: str | Path, what: str = "file") -> object:
+    """The JSON value of the file at ``path``; JsonFileError, naming ``what`` and ``path``,
+    where it cannot be read, is not UTF-8, is not JSON (an integer of over 4300 digits
+    included) or is nested too deep for Python's parser."""
+    try:
+        text = Path(path).read_text(encoding="utf-8")
+    except (OSError, UnicodeDecodeError) as exc:
+        raise JsonFileError(f"{what} {str(path)!r} cannot be read: {exc}") from None
+    try:
+        return json.loads(text)
+    except ValueError as exc:  # JSONDecodeError, or an integer of over 4300 digits
+        raise JsonFileError(f"{what} {str(path)!r} is not valid JSON: {exc}") from None
+    except RecursionError:
+        raise JsonFileError(f"{what} {str(path)!r}: JSON nested too deep") from None
 
 
 def add_bus_options(parser: argparse.ArgumentParser, *, mode: str) -> None:
