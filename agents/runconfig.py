@@ -23,6 +23,7 @@ from agents.errors import AgentsError
 from agents.shapes import MAX_EXTENT, check_scale, shape_from_spec
 from bus import keys
 from bus.errors import short_repr
+from bus.jsonfile import JsonFileError, read_json
 from bus.links import LinkError, LinkTable
 from bus.messages import MAX_AGENTS, MAX_DISPLACEMENT, pack, unpack
 
@@ -443,11 +444,9 @@ class RunConfig:
     def from_file(cls, path: str | Path) -> RunConfig:
         """Read ``to_file``'s JSON; RunConfigError naming the file and the problem."""
         try:
-            data = json.loads(Path(path).read_text(encoding="utf-8"))
-        except (OSError, ValueError) as exc:  # unreadable, not UTF-8, not JSON, 4300+ digits
-            raise RunConfigError(f"cannot read run configuration {path}: {exc}") from None
-        except RecursionError:
-            raise RunConfigError(f"run configuration {path}: JSON nested too deep") from None
+            data = read_json(path, "run configuration")
+        except JsonFileError as exc:
+            raise RunConfigError(str(exc)) from None
         try:
             return cls.from_wire(data)
         except RunConfigError as exc:

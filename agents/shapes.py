@@ -15,7 +15,6 @@ from __future__ import annotations
 import bisect
 import cmath
 import csv
-import json
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -23,6 +22,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 from agents.errors import ShapeError
+from bus.jsonfile import JsonFileError, read_json
 
 if TYPE_CHECKING:
     import numpy as np
@@ -551,17 +551,11 @@ def load_shape(name_or_path: str) -> Shape:
 
 def _load_file(path: Path) -> Shape:
     name = path.stem
-    try:
-        text = path.read_text(encoding="utf-8")
-    except (OSError, UnicodeDecodeError) as exc:
-        raise ShapeError(f"{path}: cannot read the shape file: {exc}") from None
     if path.suffix.lower() == ".json":
         try:
-            data = json.loads(text)
-        except ValueError as exc:  # JSONDecodeError, or an integer of over 4300 digits
-            raise ShapeError(f"{path}: not valid JSON: {exc}") from exc
-        except RecursionError:
-            raise ShapeError(f"{path}: not a shape: its JSON is nested too deep") from None
+            data = read_json(path, "shape file")
+        except JsonFileError as exc:
+            raise ShapeError(str(exc)) from None
         if isinstance(data, dict) and ("cx" in data or "cy" in data):
             cx = _sequence(data.get("cx", ()), f"{path}: cx")
             return FourierShape(cx, _sequence(data.get("cy", ()), f"{path}: cy"), name=name)
@@ -573,6 +567,10 @@ def _load_file(path: Path) -> Shape:
             )
         return PolylineShape(_closed_points(data, str(path)), name=name)
     if path.suffix.lower() == ".csv":
+        try:
+            text = path.read_text(encoding="utf-8")
+        except (OSError, UnicodeDecodeError) as exc:
+            raise ShapeError(f"shape file {str(path)!r} cannot be read: {exc}") from None
         rows = [r for r in csv.reader(text.splitlines()) if r and any(c.strip() for c in r)]
         if rows and not _is_number(rows[0][0]):
             rows = rows[1:]  # header

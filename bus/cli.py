@@ -1,15 +1,13 @@
 """Command-line helpers shared by every node and tool: bus options, a parser whose errors
-are one line, printing that survives a closed pipe, and reading a JSON file (agents.cli
-has the --config FILE option)."""
+are one line, and printing that survives a closed pipe (agents.cli has the --config FILE
+option; bus.jsonfile reads the JSON files that options name)."""
 
 from __future__ import annotations
 
 import argparse
-import json
 import os
 import re
 import sys
-from pathlib import Path
 from typing import NoReturn, TextIO
 
 from bus.errors import BusError
@@ -52,27 +50,6 @@ def print_quietly(text: str = "", file: TextIO | None = None) -> bool:
             pass
         return False
     return True
-
-
-class JsonFileError(ValueError):
-    """A JSON file that cannot be read or parsed; the message names the file and why.
-    Callers raise their own package's error from it."""
-
-
-def read_json(path: str | Path, what: str = "file") -> object:
-    """The JSON value of the file at ``path``; JsonFileError, naming ``what`` and ``path``,
-    where it cannot be read, is not UTF-8, is not JSON (an integer of over 4300 digits
-    included) or is nested too deep for Python's parser."""
-    try:
-        text = Path(path).read_text(encoding="utf-8")
-    except (OSError, UnicodeDecodeError) as exc:
-        raise JsonFileError(f"{what} {str(path)!r} cannot be read: {exc}") from None
-    try:
-        return json.loads(text)
-    except ValueError as exc:  # JSONDecodeError, or an integer of over 4300 digits
-        raise JsonFileError(f"{what} {str(path)!r} is not valid JSON: {exc}") from None
-    except RecursionError:
-        raise JsonFileError(f"{what} {str(path)!r}: JSON nested too deep") from None
 
 
 def add_bus_options(parser: argparse.ArgumentParser, *, mode: str) -> None:

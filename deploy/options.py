@@ -8,7 +8,6 @@ and nothing is written.
 from __future__ import annotations
 
 import argparse
-import json
 import math
 import tempfile
 from pathlib import Path
@@ -36,6 +35,7 @@ from agents.runconfig import (
     RunConfigError,
 )
 from agents.shapes import load_shape
+from bus.jsonfile import JsonFileError, read_json
 from bus.messages import MAX_AGENTS
 from deploy.runid import MAX_RUN_ID, RunIdError, check_run_id, logs_dir
 from recorder.checks import ALWAYS_RECORDED, RECORDABLE, VIEWING
@@ -543,13 +543,15 @@ def initial_option(parser: argparse.ArgumentParser, text: str) -> str | list:
     if suffix not in (".json", ".csv"):
         layouts = " or ".join(INITIAL_LAYOUTS)
         fail(parser, f"--initial {text}: use {layouts}, or a .json or .csv file")
+    if suffix == ".json":
+        try:
+            return read_json(path, "positions file")
+        except JsonFileError as exc:
+            fail(parser, f"--initial {text}: {exc}")
     try:
-        body = path.read_text(encoding="utf-8")
-        if suffix == ".json":
-            return json.loads(body)
-        rows = [line.split(",") for line in body.splitlines() if line.strip()]
-        return [[float(v) for v in row] for row in rows]
-    except (OSError, ValueError, RecursionError) as exc:
+        lines = path.read_text(encoding="utf-8").splitlines()
+        return [[float(v) for v in line.split(",")] for line in lines if line.strip()]
+    except (OSError, ValueError) as exc:  # UnicodeDecodeError is a ValueError
         fail(parser, f"--initial {text}: cannot read it: {exc}")
 
 

@@ -7,29 +7,17 @@ the run's results and the log, printed, and turned into the exit status.
 from __future__ import annotations
 
 import json
-import os
 import sys
 from pathlib import Path
 
 from agents.runconfig import RunConfig
+from bus.cli import print_quietly as say
 from bus.stopflag import signal_status
 from deploy import summary as report_lines
 from deploy.logevents import log_events
 from deploy.signals import SignalFlag, interrupting
 from deploy.summary import RunReport, outcome
 from deploy.swarm import SwarmResult, log_is_complete, log_written
-
-
-def say(text: str = "", file=None) -> None:
-    """print, quietly dropped where the reader has gone (``run_swarm.py | head -1``)."""
-    stream = sys.stdout if file is None else file
-    try:
-        print(text, file=stream, flush=True)
-    except BrokenPipeError:
-        # later writes (and the interpreter's final flush) go nowhere rather than fail
-        devnull = os.open(os.devnull, os.O_WRONLY)
-        os.dup2(devnull, stream.fileno())
-        os.close(devnull)
 
 
 def report_swarm(args, config: RunConfig, result: SwarmResult, stop: SignalFlag) -> int:

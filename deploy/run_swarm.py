@@ -26,6 +26,7 @@ import socket  # noqa: E402
 from pathlib import Path  # noqa: E402
 
 from bus.cli import OneLineErrors  # noqa: E402
+from bus.cli import print_quietly as say  # noqa: E402
 from bus.errors import BusError  # noqa: E402
 from bus.links import LinkTable, parse_per_agent  # noqa: E402
 from bus.session import check_endpoint, local_connect_endpoint  # noqa: E402
@@ -40,7 +41,7 @@ from deploy.options import (  # noqa: E402
     run_config,
 )
 from deploy.output import threaded_output  # noqa: E402
-from deploy.report import report_inproc, report_swarm, say  # noqa: E402
+from deploy.report import report_inproc, report_swarm  # noqa: E402
 from deploy.runid import RunIdError, default_run_id, reserve, reserve_default  # noqa: E402
 from deploy.secure import add_profile_options, check_secure_dir  # noqa: E402
 from deploy.swarm import SwarmOptions, run_swarm  # noqa: E402

@@ -31,6 +31,7 @@ from collections.abc import Sequence
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
+from bus.cli import OneLineErrors
 from recorder.errors import RecorderError
 
 EXIT_ERROR = 2
@@ -190,11 +191,6 @@ def format_runs(runs: Sequence[Run]) -> str:
     return "\n".join(lines)
 
 
-class _Parser(argparse.ArgumentParser):
-    def error(self, message: str) -> None:  # type: ignore[override]
-        self.exit(EXIT_ERROR, f"runs: error: {message} (see --help)\n")
-
-
 def _age(text: str) -> float:
     try:
         return parse_age(text)
@@ -209,7 +205,8 @@ def _count(text: str) -> int:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = _Parser(
+    parser = OneLineErrors(
+        name="runs",
         prog="python -m deploy.runs",
         description="List the runs under a runs folder (id, date, outcome, size), or remove "
         "old ones; a log is never removed without a yes on the terminal or --yes.",
