@@ -8,9 +8,43 @@ from __future__ import annotations
 
 import signal
 import threading
+from collections.abc import Callable
 from typing import ClassVar
 
 from bus.errors import BusError
+
+
+def join(thread: threading.Thread) -> None:
+    """``thread.join()`` in short waits, so that a signal's handler runs (and a
+    KeyboardInterrupt is raised) in the waiting main thread at once: a wait without a
+    timeout does not wake for a signal that the kernel gave to another thread, and a
+    Condition's wait (concurrent.futures) interrupted inside can leave its lock broken."""
+    while thread.is_alive():
+        thread.join(0.05)
+
+
+class Background:
+    """``fn(*args)`` on a daemon thread (which does not hold the exit of an interrupted
+    process); ``result()`` waits for it with ``join`` and returns its value or raises
+    its exception."""
+
+    def __init__(self, fn: Callable[..., object], *args: object, name: str = "background"):
+        self._value: object = None
+        self._error: BaseException | None = None
+        self._thread = threading.Thread(target=self._run, args=(fn, args), daemon=True, name=name)
+        self._thread.start()
+
+    def _run(self, fn: Callable[..., object], args: tuple[object, ...]) -> None:
+        try:
+            self._value = fn(*args)
+        except BaseException as exc:  # handed to whoever asks for the result
+            self._error = exc
+
+    def result(self) -> object:
+        join(self._thread)
+        if self._error is not None:
+            raise self._error
+        return self._value
 
 
 def signal_status(signum: int | None) -> int:

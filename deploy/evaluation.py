@@ -16,20 +16,17 @@ what the summary adds to a run.
 
 from __future__ import annotations
 
-import threading
 from collections.abc import Callable, Iterable
-from concurrent.futures import Future
 from pathlib import Path
-from typing import TypeVar
 
 from agents.runconfig import RunConfig
 from agents.shapes import shape_from_spec
 from bus import keys
+from bus.stopflag import Background
 from deploy.summary import Scores
 from recorder.errors import RecorderError
 from recorder.log import LogMessage, RunLog, read_log
 
-T = TypeVar("T")
 MAX_EVAL_AGENTS = 1000  # above it, a period takes seconds: say how to score it instead
 BIG_LOG_BYTES = 50_000_000  # above it, say that the log is being read
 _INT = {0xCC: 1, 0xCD: 2, 0xCE: 4, 0xCF: 8}  # msgpack's unsigned integers: bytes that follow
@@ -115,7 +112,7 @@ class SummaryTap:
         self.messages: list[LogMessage] = []
         self._next = 0  # the step of the next state, while they come in order
         self._regular = True  # every state in step order, each payload's step read
-        self.first: Future | None = None
+        self.first: Background | None = None
 
     def __call__(self, topic: str, log_time: int, payload: bytes) -> None:
         if topic not in self._topics:
@@ -129,7 +126,7 @@ class SummaryTap:
             self._next = k + 1
             if k == self._first_end and self._regular:
                 # every message of the first period's steps is written: score it now
-                self.first = in_background(_score_first, self.config, list(self.messages))
+                self.first = Background(_score_first, self.config, list(self.messages), name="d(s)")
         if k in self._wanted:
             self.messages.append(LogMessage(topic, log_time, payload))
 
@@ -140,23 +137,6 @@ class SummaryTap:
 
     def close(self) -> None:
         """Nothing to wait for: the first period's scoring runs on a daemon thread."""
-
-
-def in_background(fn: Callable[..., T], *args: object) -> Future[T]:
-    """``fn(*args)`` on a daemon thread, as a Future: a signal to the caller stops the
-    summary at once, and a kernel that numba is still compiling does not hold the exit
-    (a ThreadPoolExecutor's threads are joined at exit)."""
-    future: Future[T] = Future()
-    future.set_running_or_notify_cancel()
-
-    def run() -> None:
-        try:
-            future.set_result(fn(*args))
-        except BaseException as exc:  # handed to whoever asks for the result
-            future.set_exception(exc)
-
-    threading.Thread(target=run, daemon=True, name="d(s)").start()
-    return future
 
 
 def _score_first(config: RunConfig, messages: list[LogMessage]):
@@ -187,7 +167,7 @@ def _shown_scores(
     log: RunLog,
     expected: list[int] | None,
     whole: Callable[[], RunLog],
-    first: Future | None,
+    first: Background | None,
     stopped: Callable[[], bool],
 ) -> list:
     """The scores of the periods the summary shows. ``log`` holds the messages of the
@@ -222,8 +202,8 @@ def _shown_scores(
             raise EvaluationSkipped("d(s): evaluation stopped")
         return score_period(shape, period)
 
-    futures = [in_background(one, period) for period in chosen]  # the kernels free the GIL
-    return done + [future.result() for future in futures]
+    jobs = [Background(one, period, name="d(s)") for period in chosen]  # the kernels free the GIL
+    return done + [job.result() for job in jobs]
 
 
 def _all_periods(log: RunLog, progress: bool):

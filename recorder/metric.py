@@ -39,6 +39,7 @@ from agents.errors import ShapeError
 from agents.runconfig import RunConfig
 from agents.shapes import Shape, shape_from_spec
 from bus import keys
+from bus.stopflag import join
 from recorder.errors import EvaluationError, LogError
 from recorder.frechet import checked_batches
 from recorder.log import WRONG_AGENTS, RunLog, quarantine_topic
@@ -491,11 +492,10 @@ class Evaluation:
 def _in_threads(fn: Callable[[Period], PeriodScore], periods: list[Period], workers: int):
     """``[fn(p) for p in periods]`` in ``workers`` daemon threads, in the order given.
 
-    The caller waits in ``Thread.join``, which a Ctrl-C interrupts cleanly: in
-    concurrent.futures it waits in a Condition, and a KeyboardInterrupt that lands inside
-    one can leave its lock broken ("release unlocked lock" in place of the interrupt).
-    Daemon threads do not hold the exit of an interrupted process either; after an
-    interrupt or a failure no further period is started.
+    The caller waits in ``bus.stopflag.join``, which a Ctrl-C interrupts at once and
+    cleanly (concurrent.futures' wait, interrupted, once broke its lock: "release
+    unlocked lock" in place of the interrupt). Daemon threads do not hold the exit of an
+    interrupted process; after an interrupt or a failure no further period is started.
     """
     scores: list[PeriodScore | None] = [None] * len(periods)
     failures: list[BaseException] = []
@@ -518,7 +518,7 @@ def _in_threads(fn: Callable[[Period], PeriodScore], periods: list[Period], work
         thread.start()
     try:
         for thread in threads:
-            thread.join()
+            join(thread)
     except BaseException as exc:  # Ctrl-C: the workers start nothing more
         failures.append(exc)
         raise
