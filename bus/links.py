@@ -1,35 +1,30 @@
-"""Link emulation: latency, jitter and dropout per agent and direction (docs/configuration.md).
+"""Link configuration: latency, jitter and dropout per agent and direction
+(docs/configuration.md#link-files).
 
-Pure code, no Zenoh. The fate of a message is a pure function of
-(seed, agent, direction, k), so every process and every run agrees on it.
+The link table is part of the run configuration (``agents.runconfig.RunConfig.links``,
+on the wire as ``to_wire``), so every layer reads it; the emulation that applies it,
+the fate of each message, is the world's (``world.links``).
 """
 
 from __future__ import annotations
 
-import hashlib
-import json
 import math
-import operator
-import struct
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from bus.cli import JsonFileError, read_json
 from bus.errors import BusError
 
 DIRECTIONS = ("down", "up")
 PARAM_FIELDS = ("latency", "jitter", "dropout")
 
-_DIRECTION_INDEX = {"down": 0, "up": 1}
-_MASK53 = (1 << 53) - 1
-_TWO_POW_M53 = 2.0**-53  # 53 random bits * 2**-53 is uniform on [0, 1), never 1.0
-_PACK = struct.Struct("<QBQ").pack
 MAX_DELAY = 1e6  # seconds of latency or jitter: beyond any run, and far from overflow
 
 
 class LinkError(BusError, ValueError):
-    """A bad link parameter, table, file or query."""
+    """A bad link parameter, table or file."""
 
 
 def _finite(name: str, value: object) -> float:
@@ -145,7 +140,7 @@ class LinkTable:
 
     def link(self, agent: int, direction: str) -> LinkParams:
         """The parameters of one link."""
-        if direction not in _DIRECTION_INDEX:
+        if direction not in DIRECTIONS:
             raise LinkError(f"direction must be 'down' or 'up', got {direction!r}")
         links = getattr(self, direction)
         if isinstance(agent, bool) or not isinstance(agent, int) or not 0 <= agent < len(links):
@@ -217,15 +212,9 @@ class LinkTable:
         Precedence, least to most specific: default, down/up, agents.i, agents.i.down/up.
         """
         try:
-            text = Path(path).read_text(encoding="utf-8")
-        except (OSError, UnicodeDecodeError) as exc:
-            raise LinkError(f"link file {str(path)!r} cannot be read: {exc}") from exc
-        try:
-            spec = json.loads(text)
-        except ValueError as exc:  # JSONDecodeError, or an integer of over 4300 digits
-            raise LinkError(f"link file {str(path)!r} is not valid JSON: {exc}") from exc
-        except RecursionError:
-            raise LinkError(f"link file {str(path)!r}: JSON nested too deep") from None
+            spec = read_json(path, "link file")
+        except JsonFileError as exc:
+            raise LinkError(str(exc)) from None
         try:
             return cls.from_spec(spec, n_agents)
         except LinkError as exc:
@@ -279,111 +268,3 @@ def parse_per_agent(text: str) -> float | tuple[float, ...]:
             raise LinkError(f"values must be finite, got {item.strip()!r} in {text!r}")
         values.append(value)
     return values[0] if len(values) == 1 else tuple(values)
-
-
-def _seed_bytes(seed: int) -> bytes:
-    if isinstance(seed, bool) or not isinstance(seed, int):
-        raise LinkError(f"seed must be an int, got {seed!r}")
-    length = seed.bit_length() // 8 + 1
-    return b"cp-link/v1/" + seed.to_bytes(length, "little", signed=True)
-
-
-class LinkEmulator:
-    """The fate of each message on each link: stateless, seeded, order-independent.
-
-    bits = blake2b-128(b"cp-link/v1/" + seed as little-endian signed bytes
-    + struct "<QBQ" (agent, 0 down | 1 up, k)) read little-endian; dropped when
-    (bits & (2**53 - 1)) * 2**-53 < dropout; u = 2 * ((bits >> 64) & (2**53 - 1)) * 2**-53 - 1.
-    Links with no jitter and no dropout return their latency without hashing.
-    """
-
-    def __init__(self, table: LinkTable, seed: int) -> None:
-        if not isinstance(table, LinkTable):
-            raise LinkError(f"table must be a LinkTable, got {table!r}")
-        self._table = table
-        self._seed = seed
-        self._base = hashlib.blake2b(_seed_bytes(seed), digest_size=16)
-        # per direction: per agent (latency, jitter, dropout, needs_hash)
-        self._links = tuple(
-            tuple(
-                (p.latency, p.jitter, p.dropout, p.jitter > 0.0 or p.dropout > 0.0)
-                for p in getattr(table, d)
-            )
-            for d in DIRECTIONS
-        )
-
-    @property
-    def table(self) -> LinkTable:
-        """The link table."""
-        return self._table
-
-    @property
-    def seed(self) -> int:
-        """The seed."""
-        return self._seed
-
-    def fate(self, agent: int, direction: str, k: int) -> float | None:
-        """Delay in seconds of the step-``k`` message on the link, or None if dropped."""
-        if type(agent) is not int or type(k) is not int:
-            agent, k = self._ints(agent, direction, k)
-        try:
-            d = _DIRECTION_INDEX[direction]
-            latency, jitter, dropout, needs_hash = self._links[d][agent]
-        except (KeyError, IndexError, TypeError):
-            raise self._bad_query(agent, direction, k) from None
-        if agent < 0 or k < 0:
-            raise self._bad_query(agent, direction, k)
-        if not needs_hash:
-            return latency
-        h = self._base.copy()
-        try:
-            h.update(_PACK(agent, d, k))
-        except struct.error:
-            raise self._bad_query(agent, direction, k) from None
-        bits = int.from_bytes(h.digest(), "little")
-        if dropout > 0.0 and (bits & _MASK53) * _TWO_POW_M53 < dropout:
-            return None
-        if jitter == 0.0:
-            return latency
-        u = 2.0 * ((bits >> 64) & _MASK53) * _TWO_POW_M53 - 1.0
-        delay = latency + jitter * u
-        return delay if delay > 0.0 else 0.0
-
-    def arrival_step(self, agent: int, direction: str, k: int, dt: float) -> int | None:
-        """Lockstep arrival: k + floor(delay / dt), or None if dropped."""
-        if (
-            isinstance(dt, bool)
-            or not isinstance(dt, int | float)
-            or not (math.isfinite(dt) and dt > 0.0)
-        ):
-            raise LinkError(f"dt must be a finite number > 0, got {dt!r}")
-        delay = self.fate(agent, direction, k)
-        if delay is None:
-            return None
-        return k + steps_of(delay, dt)
-
-    def _ints(self, agent: object, direction: object, k: object) -> tuple[int, int]:
-        """Accept integer-like agent and k (numpy ints); reject bools, floats and the rest."""
-        try:
-            if isinstance(agent, bool) or isinstance(k, bool):
-                raise TypeError
-            return operator.index(agent), operator.index(k)
-        except TypeError:
-            raise self._bad_query(agent, direction, k) from None
-
-    def _bad_query(self, agent: object, direction: object, k: object) -> LinkError:
-        if direction not in _DIRECTION_INDEX:
-            return LinkError(f"direction must be 'down' or 'up', got {direction!r}")
-        n = self._table.n_agents
-        if isinstance(agent, bool) or not isinstance(agent, int) or not 0 <= agent < n:
-            return LinkError(f"agent must be an int in [0, {n}), got {agent!r}")
-        return LinkError(f"k must be an int in [0, 2**64), got {k!r}")
-
-
-def steps_of(delay: float, dt: float) -> int:
-    """floor(delay / dt), robust to floating error at exact multiples (0.1 / 0.05 -> 2)."""
-    q = delay / dt
-    n = round(q)
-    if abs(q - n) <= 1e-9 * max(1.0, abs(q)):
-        return int(n)
-    return math.floor(q)

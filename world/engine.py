@@ -22,8 +22,9 @@ import math
 from typing import Any
 
 from agents.runconfig import RunConfig
-from bus.links import LinkEmulator, LinkTable, steps_of
+from bus.links import LinkTable
 from bus.messages import MAX_DISPLACEMENT, Command, Sensor, WorldState
+from world.links import LinkEmulator, steps_of
 from world.model import WorldModel, config_step_seconds
 from world.stats import LinkStats, Rejections
 

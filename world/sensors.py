@@ -8,7 +8,7 @@ Beyond ``max_range`` (the true range) a vector is not seen: a reading whose ``re
 out of range is lost (never sent), a ``rel_prev`` out of range is sent as nil.
 
 The draws z1..z5 are standard normals that are a pure function of (seed, agent, k),
-as the links' fates are (bus.links): every process and every run agrees on them,
+as the links' fates are (world.links): every process and every run agrees on them,
 whatever the order of the calls.
 
     bits = blake2b-384(b"cp-sensor/v1/" + seed as little-endian signed bytes
