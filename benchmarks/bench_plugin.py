@@ -26,7 +26,7 @@ from agents.context import Context
 from agents.phase import phase
 from agents.plugin import context_of, create_controller, plugin_of
 from agents.runconfig import RunConfig
-from bus.messages import Command, Telemetry
+from bus.messages import Command, Telemetry, WorldState
 from deploy import inproc
 from world.engine import StepEngine
 
@@ -60,13 +60,13 @@ def recorded_readings(config: RunConfig) -> list:
     engine = StepEngine(config)
     controllers = [create_controller(config, i) for i in range(config.n_agents)]
     steps = []
-    for k in range(config.steps):
-        engine.state(k)
-        readings = engine.readings(k)
-        for i, reading in readings:
-            engine.command(i, controllers[i](reading)[0], k)
-        engine.advance(k)
+
+    def answer(_state: WorldState, readings: list) -> dict:
         steps.append(readings)
+        return {i: controllers[i](reading)[0] for i, reading in readings}
+
+    for k in range(config.steps):
+        engine.step(k, answer)
     return steps
 
 

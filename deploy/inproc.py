@@ -27,7 +27,7 @@ from agents.plugin import create_controller, plugin_of
 from agents.runconfig import RunConfig
 from agents.shapes import shape_from_spec
 from bus import keys
-from bus.messages import Event
+from bus.messages import Command, Event, Sensor, Telemetry, WorldState
 from recorder.foxglove import ViewBuilder
 from recorder.log import LogWriter
 from recorder.view import LiveView, Tap
@@ -79,6 +79,26 @@ class _StopRequests:
             signal.signal(sig, handler)
 
 
+class _Agents:
+    """The controllers as the engine's ``answer``: each step's readings answered in
+    process; the step's state, readings, results and controller time kept for the log."""
+
+    def __init__(self, controllers: list, clock: Callable[[], float]) -> None:
+        self.controllers = controllers
+        self.clock = clock
+        self.state: WorldState | None = None
+        self.readings: list[tuple[int, Sensor]] = []
+        self.results: list[tuple[Command, Telemetry]] = []
+        self.started = self.ended = 0.0
+
+    def __call__(self, state: WorldState, readings: list[tuple[int, Sensor]]) -> dict:
+        self.state, self.readings = state, readings
+        self.started = self.clock()
+        self.results = [self.controllers[i](reading) for i, reading in readings]
+        self.ended = self.clock()
+        return {i: cmd for (i, _), (cmd, _) in zip(readings, self.results)}
+
+
 def _ns(seconds: float) -> int:
     return round(seconds * 1e9)
 
@@ -107,6 +127,7 @@ def run_inproc(
         for i in range(config.n_agents)
     ]
     engine = StepEngine(config, model)
+    agents = _Agents(controllers, clock)
     run = config.run_id
     sensor_keys = [keys.sensor(run, i) for i in range(config.n_agents)]
     cmd_keys = [keys.cmd(run, i) for i in range(config.n_agents)]
@@ -128,16 +149,12 @@ def run_inproc(
                     interrupted = True
                     break
                 t0 = clock()
-                state = engine.state(k).encode()
-                readings = engine.readings(k)
-                t1 = clock()
-                results = [controllers[i](reading) for i, reading in readings]
-                t2 = clock()
-                for (i, _), (cmd, _) in zip(readings, results):
-                    engine.command(i, cmd, k)
-                engine.advance(k)
+                engine.step(k, agents)
+                state = agents.state.encode()
                 steps_done = k + 1
                 t3 = clock()
+                readings, results = agents.readings, agents.results
+                t1, t2 = agents.started, agents.ended
                 t_ns = _ns(k * config.dt)
                 log.write(state_key, t_ns, state)
                 for (i, reading), (cmd, telemetry) in zip(readings, results):

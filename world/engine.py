@@ -19,6 +19,7 @@ A step of the engine is ``dt`` of emulated time in lockstep and one tick
 from __future__ import annotations
 
 import math
+from collections.abc import Callable, Mapping
 from typing import Any
 
 from agents.runconfig import RunConfig
@@ -27,6 +28,11 @@ from bus.messages import MAX_DISPLACEMENT, Command, Sensor, WorldState
 from world.links import LinkEmulator, steps_of
 from world.model import WorldModel, config_step_seconds
 from world.stats import LinkStats, Rejections
+
+Readings = list[tuple[int, Sensor]]
+# the agents' side of a lockstep step: the commands (by agent) that answer the readings,
+# or None when the step is called off (a stop came while waiting)
+Answer = Callable[[WorldState, Readings], Mapping[int, Command] | None]
 
 
 def step_seconds(config: RunConfig) -> float:
@@ -110,7 +116,22 @@ class StepEngine:
             return None
         return steps_of(delay, self.step_seconds)
 
-    def readings(self, k: int) -> list[tuple[int, Sensor]]:
+    def step(self, k: int, answer: Answer) -> bool:
+        """Lockstep step k, in the order every runner shares (docs/architecture.md#one-step):
+        the state at k, the readings that arrive at k, ``answer(state, readings)`` (the
+        agents, in process or over the bus), their commands in agent order, the advance
+        to k + 1. False, with no command applied, when ``answer`` calls the step off."""
+        state = self.state(k)
+        readings = self.readings(k)
+        commands = answer(state, readings)
+        if commands is None:
+            return False
+        for agent in sorted(commands):
+            self.command(agent, commands[agent], k)
+        self.advance(k)
+        return True
+
+    def readings(self, k: int) -> Readings:
         """Lockstep: (agent, reading) for every reading that arrives at step k, freshest only.
 
         Each agent gets at most one reading a step: of those due, the freshest,

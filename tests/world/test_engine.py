@@ -53,14 +53,40 @@ def test_world_rejects_bad_geometry():
 def run_engine(engine, steps, answer=lambda i, r: Command(k=r.k, v=(1.0, 0.0)), start=0):
     """Every agent answers every reading at once; returns (readings per step, positions)."""
     got, positions = [], []
+
+    def answer_all(state, readings):
+        got.append(readings)
+        return {i: answer(i, r) for i, r in readings}
+
     for k in range(start, start + steps):
         positions.append(engine.model.positions.copy())
-        readings = engine.readings(k)
-        got.append(readings)
-        for i, r in readings:
-            engine.command(i, answer(i, r), k)
-        engine.advance(k)
+        assert engine.step(k, answer_all)
     return got, np.array(positions)
+
+
+def test_a_step_shows_the_state_and_readings_then_applies_the_answers():
+    engine = StepEngine(RunConfig(n_agents=3, frame_spread=0.0))
+    before, seen = engine.state(0), []
+
+    def answer(state, readings):
+        seen.append((state, [(i, r.k) for i, r in readings]))
+        return {2: Command(0, (0.0, 1.0)), 0: Command(0, (1.0, 0.0))}  # agent 1 silent
+
+    start = engine.model.positions.copy()
+    assert engine.step(0, answer)
+    assert seen == [(before, [(0, 0), (1, 0), (2, 0)])]
+    moved = engine.model.positions - start
+    assert np.allclose(moved, [[1, 0], [0, 0], [0, 1]])
+    assert engine.state(1).last_cmd == (0, -1, 0)
+
+
+def test_a_step_called_off_applies_nothing_and_does_not_advance():
+    engine = StepEngine(RunConfig(n_agents=3, frame_spread=0.0))
+    run_engine(engine, 2)
+    before = engine.state(2)
+    assert not engine.step(2, lambda state, readings: None)
+    assert engine.state(2) == before
+    assert engine.link_stats.as_dict()["up"]["sent"] == 6  # only the two steps' answers
 
 
 def test_ideal_links_deliver_every_step_and_apply_at_once():

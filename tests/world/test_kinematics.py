@@ -90,10 +90,12 @@ def test_unicycle_rovers_move_within_their_limits():
     previous = engine.model.positions
     headings = engine.model.headings
     assert headings == tuple(engine.model.psi.tolist())  # odometry frame = start body frame
+
+    def far(state, readings):  # a command far beyond one step's reach
+        return {i: Command(state.k, (40.0, -25.0)) for i, _ in readings}
+
     for k in range(60):
-        for i, _ in engine.readings(k):
-            engine.command(i, Command(k, (40.0, -25.0)), k)  # far beyond one step's reach
-        engine.advance(k)
+        engine.step(k, far)
         moved = engine.model.positions
         for i in range(3):
             assert math.dist(moved[i], previous[i]) <= unit_step * (1 + 1e-12)

@@ -105,12 +105,14 @@ def test_readings_beyond_max_range_are_lost_and_counted(tmp_path):
     config = RunConfig(run_id="range", n_agents=3, steps=400, max_range=30.0)
     engine = StepEngine(config)  # the rovers start 26 u apart
     delivered = 0
-    for k in range(400):
-        readings = engine.readings(k)
+
+    def drift(state, readings):  # rover 0 drifts away
+        nonlocal delivered
         delivered += len(readings)
-        for i, _ in readings:
-            engine.command(i, Command(k, (0.1 * (i == 0), 0.0)), k)  # rover 0 drifts away
-        engine.advance(k)
+        return {i: Command(state.k, (0.1 * (i == 0), 0.0)) for i, _ in readings}
+
+    for k in range(400):
+        engine.step(k, drift)
     sensors = engine.summary("complete", 400, None)["sensors"]
     assert sensors["lost"] > 0 and delivered + sensors["lost"] == 3 * 400
     assert engine.link_stats.as_dict()["down"]["sent"] == delivered
