@@ -16,7 +16,6 @@ from __future__ import annotations
 import compileall
 import contextlib
 import importlib.util
-import json
 import os
 import queue
 import re
@@ -41,6 +40,7 @@ from deploy.secure import prepare
 from deploy.signals import SignalFlag
 from deploy.summary import describe_exit
 from deploy.warmstart import ForkedProcess, WarmParent, WarmStartError, agent_args, set_subreaper
+from world.stdout import LineKind, parse_line
 
 POLL = 0.1  # seconds between looks at the flag, the world's output and the processes
 WORLD_STOP = 3.0  # seconds the world gets to end its run cleanly after SIGTERM
@@ -445,32 +445,24 @@ class Run:
         self.bar.write(f"launcher: {text}", file=sys.stderr)
 
     def line(self, line: str) -> None:
-        text = line.strip()
-        if text.startswith("step "):
-            try:
-                self.k = int(text.split()[1].split("/")[0])
-            except (IndexError, ValueError):
-                return
+        said = parse_line(line)
+        if said.kind is LineKind.STEP:
+            self.k = said.k
             self.bar.update(self.k - self.bar.n)
-        elif text == "ready":
+        elif said.kind is LineKind.READY:
             self.ready = True
             self.ready_at = time.monotonic()
             self.result.ready_seconds = self.ready_at - self.launched
             self.bar.reset(total=self.swarm.config.steps)  # its rate counts from step 0
-        elif text.startswith("summary "):
-            try:
-                summary = json.loads(text[len("summary ") :])
-            except ValueError:
-                summary = None
-            if isinstance(summary, dict):
-                self.result.summary = summary
-                steps = summary.get("steps")
-                if isinstance(steps, int):  # the bar ends where the summary's rate does
-                    self.bar.update(steps - self.bar.n)
-                self.bar.close()
+        elif said.kind is LineKind.SUMMARY:
+            summary = self.result.summary = said.summary
+            steps = summary.get("steps")
+            if isinstance(steps, int):  # the bar ends where the summary's rate does
+                self.bar.update(steps - self.bar.n)
+            self.bar.close()
             self.swarm.write_log("world", line)
-        elif text.startswith("paused") or text == "resumed":
-            self.note(f"world {text} at step {self.k}")
+        elif said.kind in (LineKind.PAUSED, LineKind.RESUMED):
+            self.note(f"world {said.text} at step {self.k}")
             self.swarm.write_log("world", line)
         else:
             self.swarm.write_log("world", line)

@@ -24,7 +24,6 @@ from __future__ import annotations
 import json
 import math
 import os
-import sys
 import threading
 import time
 from dataclasses import dataclass, replace
@@ -34,6 +33,7 @@ import zenoh
 from agents.runconfig import RunConfig
 from bus import keys
 from bus.callbacks import direct
+from bus.cli import print_quietly
 from bus.errors import BusError, MessageError
 from bus.messages import CmdVel, Command, Event, Flushed
 from bus.session import GUEST, BusConfig, Guard, node_zid, open_session
@@ -44,6 +44,7 @@ from world.engine import StepEngine
 from world.realtime import RealtimeClock
 from world.robots import RobotPoses, early_velocity
 from world.stats import Rejections, nearest_rank, step_ms, tick_stats
+from world.stdout import PAUSED, READY, RESUMED, step_line, summary_line
 
 NAME = "world"
 STEP_PRIORITY = 10  # SCHED_FIFO priority of the step thread, where the system allows it
@@ -81,29 +82,6 @@ def exit_status(outcome: str, signum: int | None) -> int:
     if outcome in ("recorder-lost", "all-agents-lost"):
         return EXIT_FAILED
     return EXIT_BUS
-
-
-class Stdout:
-    """The launcher's lines on stdout; a closed stdout (the launcher died) ends the
-    printing, never the world."""
-
-    def __init__(self) -> None:
-        self.closed = False
-
-    def say(self, line: str) -> None:
-        if self.closed:
-            return
-        try:
-            print(line, flush=True)
-        except (BrokenPipeError, ValueError, OSError):
-            self.closed = True
-            # what is still buffered would fail again at exit: send it nowhere
-            try:
-                devnull = os.open(os.devnull, os.O_WRONLY)
-                os.dup2(devnull, sys.stdout.fileno())
-                os.close(devnull)
-            except (OSError, ValueError):
-                pass
 
 
 @dataclass(frozen=True)
@@ -273,7 +251,6 @@ class WorldNode:
         self.sensor_pubs = [
             reliable_publisher(session, keys.sensor(run, i)) for i in range(self.config.n_agents)
         ]
-        self.out = Stdout()
         self.lost: set[int] = set()
         self.losses: list[dict] = []  # every loss: agent, step, kind, the step it rejoined at
         self.refused: dict[int, int] = {}  # agent: second processes refused its index
@@ -350,7 +327,7 @@ class WorldNode:
         now = time.monotonic()
         if self.cfg.progress and (force or now - self._last_progress > 0.25):
             self._last_progress = now
-            self.out.say(f"step {k}/{self.config.steps}")
+            print_quietly(step_line(k, self.config.steps))
 
     def report_drops(self, k: int, final: bool = False) -> None:
         """A ``world-drops`` event with every count so far: at most once a second, and once
@@ -514,7 +491,7 @@ class WorldNode:
                 return True
         began = time.monotonic()
         self.event("recorder-lost", k, detail="recorder token gone: paused")
-        self.out.say("paused: recorder lost")
+        print_quietly(PAUSED)
         self.stop_robots(k)  # real rovers stand still while nothing records them
         log(NAME, f"step {k}: recorder lost; paused for at most {self.cfg.recorder_timeout:g} s")
         deadline = began + self.cfg.recorder_timeout
@@ -534,7 +511,7 @@ class WorldNode:
             log(NAME, f"step {k}: no recorder for {self.cfg.recorder_timeout:g} s: run failed")
             return False
         self.event("recorder-back", k, detail=f"paused {paused:.2f} s at step {k}")
-        self.out.say("resumed")
+        print_quietly(RESUMED)
         log(NAME, f"step {k}: a recorder is back after {paused:.2f} s; resumed")
         return True
 
@@ -776,13 +753,12 @@ class WorldNode:
             self.publish_state(steps, t=t)
         self.report_drops(steps, final=True)
         summary = self.summary()
-        text = json.dumps(summary, sort_keys=True)
         self.event("run-summary", steps, detail=json.dumps(self.logged_summary(), sort_keys=True))
         stopped = " (stopped)" if self.outcome == "stopped" else ""
         self.event("run-end", steps, detail=f"lost {sorted(self.lost)}{stopped}")
         if self.started_at is not None:
             self.progress(steps, force=True)
-        self.out.say(f"summary {text}")
+        print_quietly(summary_line(summary))
         log(
             NAME,
             f"run {self.config.run_id} ended: {self.outcome}; lost agents {sorted(self.lost)}; "
@@ -797,9 +773,9 @@ class WorldNode:
     def run(self) -> int:
         if not self.wait_until_ready():
             self.outcome = "stopped" if self.stop.is_set() else "not-ready"
-            self.out.say(f"summary {json.dumps(self.summary(), sort_keys=True)}")
+            print_quietly(summary_line(self.summary()))
             return exit_status(self.outcome, self.stop.signal)
-        self.out.say("ready")
+        print_quietly(READY)
         payload = self.run_payload
         self.session.put(self.run_key, payload, attachment=self.attachment(self.run_key, payload))
         self.event("run-start", 0, detail=self.config.clock)

@@ -12,7 +12,6 @@ from __future__ import annotations
 import argparse
 import atexit
 import ipaddress
-import json
 import os
 import re
 import secrets
@@ -33,6 +32,7 @@ from bus.session import HUB_RUNTIME, SPOKE_RUNTIME
 from bus.signing import SECRET_ENV, new_secret
 from bus.stopflag import signal_status
 from deploy.children import spawn
+from world.stdout import LineKind, parse_line
 
 PREFIX = 24  # every host's address is in one /24
 
@@ -252,8 +252,9 @@ def run_across(lan: Lan, config: RunConfig, out: Path, placement: Placement,
         deadline = time.monotonic() + timeout
         for line in world.stdout:  # ends when the world exits
             files["world"].write(line)
-            if line.startswith("summary "):
-                summary = json.loads(line[len("summary ") :])
+            said = parse_line(line)
+            if said.kind is LineKind.SUMMARY:
+                summary = said.summary
             if time.monotonic() > deadline:
                 break
         try:

@@ -9,6 +9,7 @@ import zenoh
 from worldproc import Watcher, WorldProcs
 
 from agents.runconfig import RunConfig
+from world.stdout import READY
 
 pytestmark = pytest.mark.processes
 
@@ -66,7 +67,7 @@ def test_a_frozen_robot_agent_is_lost_within_the_files_lease(tmp_path):
         args = ["-m", "agents", "--id", "0", "--run", cfg.run_id, "--zenoh-config",
                 str(client_file(tmp_path, p.endpoint))]  # fmt: skip
         p.agents[0] = p._popen("agent-0", args)
-        p.wait_line(lambda s: s == "ready")
+        p.wait_line(lambda s: s == READY)
         while watcher.last_k() < 20:
             time.sleep(0.02)
         p.agents[0].send_signal(signal.SIGSTOP)

@@ -14,6 +14,7 @@ from bus.links import LinkTable
 from bus.messages import Command
 from bus.signing import SECRET_ENV, Signer, new_secret
 from deploy.inproc import run_inproc
+from world.stdout import PAUSED, READY, RESUMED
 
 pytestmark = pytest.mark.processes
 
@@ -74,7 +75,7 @@ def test_realtime_rejects_commands_for_steps_never_published(tmp_path, procs):
     watcher = Watcher(p.port, cfg.run_id)
     try:
         p.start_agents()
-        p.wait_line(lambda s: s == "ready")
+        p.wait_line(lambda s: s == READY)
         for _ in range(20):
             watcher.put(keys.cmd("rogue", 0), Command(k=2**40, v=(50.0, 0.0)).encode())
         for _ in range(2000):  # a flood: world-drops events stay at about one a second
@@ -102,16 +103,16 @@ def test_a_lost_recorder_pauses_the_run_and_a_new_one_resumes_it(tmp_path, procs
     try:
         p.start_agents()
         first = p.start_recorder(tmp_path / "a.mcap")
-        p.wait_line(lambda s: s == "ready")
+        p.wait_line(lambda s: s == READY)
         wait_for(lambda: watcher.last_k() >= 20, "step 20")
         first.kill()  # SIGKILL: its token goes at once
-        p.wait_line(lambda s: s == "paused: recorder lost")
+        p.wait_line(lambda s: s == PAUSED)
         watcher.wait_event("recorder-lost")  # published after the last state before the pause
         paused_at = watcher.last_k()
         time.sleep(0.8)
         assert watcher.last_k() == paused_at  # no step while no recorder
         p.start_recorder(tmp_path / "b.mcap")
-        p.wait_line(lambda s: s == "resumed", timeout=15)
+        p.wait_line(lambda s: s == RESUMED, timeout=15)
         wait_for(lambda: watcher.last_k() >= paused_at + 20, "20 steps after the resume")
         assert watcher.wait_event("recorder-back").k in (paused_at, paused_at + 1)
         p.world.send_signal(signal.SIGTERM)
@@ -127,7 +128,7 @@ def test_a_recorder_gone_longer_than_the_timeout_fails_the_run(tmp_path, procs):
     p = procs(cfg, "--recorder-timeout", "0.5")
     p.start_agents()
     recorder = p.start_recorder(tmp_path / "a.mcap")
-    p.wait_line(lambda s: s == "ready")
+    p.wait_line(lambda s: s == READY)
     recorder.kill()
     summary = p.summary()
     assert p.wait_world() == 3
@@ -140,7 +141,7 @@ def test_a_restarted_agent_rejoins_and_all_agents_lost_fails(tmp_path, procs):
     watcher = Watcher(p.port, cfg.run_id)
     try:
         p.start_agents()
-        p.wait_line(lambda s: s == "ready")
+        p.wait_line(lambda s: s == READY)
         p.agents[1].kill()
         p.agents[1].wait()
         lost = watcher.wait_event("agent-lost")
@@ -171,7 +172,7 @@ def test_a_closed_stdout_does_not_kill_the_world_and_sigint_stops_it(tmp_path, p
     watcher = Watcher(p.port, cfg.run_id)
     try:
         p.start_agents()
-        p.wait_line(lambda s: s == "ready")
+        p.wait_line(lambda s: s == READY)
         p.world.stdout.close()  # the launcher is gone
         k = watcher.last_k()
         world_ended = lambda: None if p.world.poll() is None else "the world exited"  # noqa: E731
@@ -191,16 +192,16 @@ def test_realtime_pauses_without_a_recorder_and_resumes_at_its_rate(tmp_path, pr
     try:
         p.start_agents()
         first = p.start_recorder(tmp_path / "a.mcap")
-        p.wait_line(lambda s: s == "ready")
+        p.wait_line(lambda s: s == READY)
         wait_for(lambda: watcher.last_k() >= 10, "tick 10")
         first.kill()
-        p.wait_line(lambda s: s == "paused: recorder lost")
+        p.wait_line(lambda s: s == PAUSED)
         watcher.wait_event("recorder-lost")  # published after the last state before the pause
         paused_at = watcher.last_k()
         time.sleep(1.0)
         assert watcher.last_k() == paused_at  # no tick while paused
         p.start_recorder(tmp_path / "b.mcap")
-        p.wait_line(lambda s: s == "resumed", timeout=15)
+        p.wait_line(lambda s: s == RESUMED, timeout=15)
         resumed = time.monotonic()
         ticks = wait_for(lambda: max(0, watcher.last_k() - paused_at - 4), "5 ticks") + 4
         elapsed = time.monotonic() - resumed

@@ -10,6 +10,7 @@ from bus import keys
 from bus.messages import Flushed
 from bus.session import guest_config
 from bus.shell import open_when_ready
+from world.stdout import READY
 
 pytestmark = pytest.mark.processes
 
@@ -35,7 +36,7 @@ def test_a_recorder_whose_flushed_step_stands_still_fails_the_run(tmp_path):
             reporter = threading.Thread(target=report_until, args=(session, cfg, ready))
             reporter.start()
             try:
-                p.wait_line(lambda line: line == "ready")
+                p.wait_line(lambda line: line == READY)
             finally:
                 ready.set()
                 reporter.join()

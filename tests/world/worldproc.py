@@ -5,7 +5,6 @@ Every process is one this helper started; it signals them by their own pids only
 
 from __future__ import annotations
 
-import json
 import os
 import queue
 import subprocess
@@ -22,6 +21,7 @@ from bus import keys
 from bus.messages import Event, WorldState
 from bus.session import free_tcp_port, guest_config
 from bus.shell import open_when_ready
+from world.stdout import LineKind, parse_line
 
 
 class WorldProcs:
@@ -103,8 +103,8 @@ class WorldProcs:
                 return line
 
     def summary(self, timeout: float = 30.0) -> dict:
-        line = self.wait_line(lambda s: s.startswith("summary "), timeout)
-        return json.loads(line.split(" ", 1)[1])
+        line = self.wait_line(lambda s: parse_line(s).kind is LineKind.SUMMARY, timeout)
+        return parse_line(line).summary
 
     def wait_world(self, timeout: float = 30.0) -> int:
         return self.world.wait(timeout=timeout)
