@@ -6,7 +6,8 @@ import pytest
 
 from agents.runconfig import RunConfig
 from world.__main__ import parse
-from world.node import exit_status, step_time_summary
+from world.node.clocks import step_time_summary
+from world.node.shell import exit_status
 from world.stats import tick_stats
 
 
