@@ -27,7 +27,7 @@ from bus.links import LinkTable
 
 DOCS = Path(__file__).resolve().parent.parent / "docs"
 RUN_MARK, AGENT_MARK = "RUNMARK", 987654
-# what the world node adds to its engine's summary (world/node.py, WorldNode.summary)
+# what the world node adds to its engine's summary (world/node/shell.py, WorldNode.summary)
 NODE_SUMMARY_FIELDS = ("paused_seconds", "step_ms", "ticks", "losses", "refused")
 
 

@@ -1,6 +1,7 @@
 """The world's lines to its launcher: what the world formats, the launcher parses back."""
 
 import json
+from pathlib import Path
 
 import pytest
 
@@ -47,3 +48,13 @@ def test_every_line_the_world_says_parses_back():
 def test_a_line_that_does_not_parse_as_its_kind_is_other(line):
     said = parse_line(line)
     assert said == Line(LineKind.OTHER, line.strip())
+
+
+def test_docs_table_every_line():
+    """docs/architecture.md's table of the world's lines is this module's."""
+    text = (Path(__file__).resolve().parents[2] / "docs" / "architecture.md").read_text()
+    table = text.split("## The world's lines to the launcher", 1)[1].split("\n## ", 1)[0]
+    rows = [
+        row.split("|")[1].strip().strip("`") for row in table.splitlines()[2:] if row[:3] == "| `"
+    ]
+    assert rows == [READY, step_line(0, 0).replace("0/0", "k/K"), PAUSED, RESUMED, "summary {json}"]
