@@ -161,7 +161,6 @@ def test_steps_of_many_exact_multiples():
             assert steps_of(n * dt, dt) == n, (n, dt)
 
 
-
 @pytest.mark.parametrize(
     ("args", "match"),
     [
@@ -200,5 +199,3 @@ def test_bad_emulator_arguments():
     for dt in (0, -0.1, math.nan, math.inf, "0.1"):
         with pytest.raises(WorldError, match="dt must be"):
             noisy_emulator().arrival_step(0, "up", 0, dt)
-
-

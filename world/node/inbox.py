@@ -139,5 +139,3 @@ class Inbox:
         """Remove and return what agent ``agent`` sent (call under ``changed``)."""
         taken, self.commands[agent] = self.commands[agent], []
         return taken
-
-
