@@ -14,8 +14,8 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from bus.cli import JsonFileError, read_json
 from bus.errors import BusError
+from bus.jsonfile import JsonFileError, read_json
 
 DIRECTIONS = ("down", "up")
 PARAM_FIELDS = ("latency", "jitter", "dropout")

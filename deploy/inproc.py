@@ -91,9 +91,7 @@ class _Agents:
         self.results: list[tuple[Command, Telemetry]] = []
         self.started = self.ended = 0.0
 
-    def __call__(
-        self, state: WorldState, readings: list[tuple[int, Sensor]]
-    ) -> dict[int, Command]:
+    def __call__(self, state: WorldState, readings: list[tuple[int, Sensor]]) -> dict[int, Command]:
         self.state, self.readings = state, readings
         self.started = self.clock()
         self.results = [self.controllers[i](reading) for i, reading in readings]

@@ -95,7 +95,7 @@ def test_from_file_errors(tmp_path, spec, match):
 
 
 def test_from_file_unreadable_or_not_json(tmp_path):
-    with pytest.raises(BusError, match="cannot be read"):
+    with pytest.raises(BusError, match="cannot read link file"):
         LinkTable.from_file(tmp_path / "missing.json", 2)
     bad = tmp_path / "bad.json"
     bad.write_text("{latency: 1}")
@@ -164,6 +164,7 @@ def test_bad_tables():
         LinkTable(down=(LinkParams(), {"latency": 0.1}), up=(LinkParams(), LinkParams()))
     with pytest.raises(BusError, match="up must be a sequence"):
         LinkTable(down=(LinkParams(),), up=None)
+
 
 # --- command-line values -------------------------------------------------------------------
 
