@@ -21,6 +21,7 @@ from pathlib import Path
 if __package__ in (None, ""):  # run as a script: the repository on the path
     sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
+from bus.stopflag import interrupt_on_sigint
 from deploy.paper import PaperError  # noqa: E402
 from deploy.paper.figures import ds_panels  # noqa: E402
 from deploy.paper.runner import RunResult, run_all  # noqa: E402
@@ -119,6 +120,7 @@ def compose(data: dict, outcomes: list) -> str:
 
 
 def main(argv: list[str] | None = None) -> int:
+    interrupt_on_sigint()
     parser = build_parser()
     args = parser.parse_args(argv)
     if args.seeds < 1:
