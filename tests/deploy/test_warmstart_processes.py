@@ -92,5 +92,6 @@ def test_a_sigkilled_launcher_leaves_no_forked_agent_and_no_warm_parent(tmp_path
     finally:
         launcher.kill()
         launcher.communicate()
-    wait_for(lambda: not left_behind(children), "end of every child", timeout=5.0)
+    # a SIGTERM from the kernel (PDEATHSIG) to each: as long as after a Ctrl-C (DEADLINE)
+    wait_for(lambda: not left_behind(children), "end of every child")
     assert not read_log(out).truncated
