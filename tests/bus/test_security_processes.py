@@ -19,6 +19,7 @@ from bus.session import free_tcp_port
 from deploy.secure import init, write_config
 from recorder.log import read_log
 from recorder.metric import evaluate_log
+from world.stdout import LineKind, parse_line
 
 pytestmark = pytest.mark.processes
 
@@ -83,9 +84,9 @@ def test_only_a_certificate_of_the_ca_connects(tmp_path, keys_dir):
 
 
 def summary_of(logs: Path) -> dict:
-    for line in (logs / "world.log").read_text().splitlines():
-        if line.startswith("summary "):
-            return json.loads(line[len("summary ") :])
+    for line in map(parse_line, (logs / "world.log").read_text().splitlines()):
+        if line.kind is LineKind.SUMMARY:
+            return line.summary
     raise AssertionError(f"no summary line in {logs / 'world.log'}")
 
 
@@ -258,6 +259,6 @@ def test_an_agent_without_config_asks_the_world_through_the_access_control(tmp_p
                 process.kill()
                 process.wait()
     assert world.returncode == 0, err[-2000:]
-    summary = json.loads(out.splitlines()[-1].removeprefix("summary "))
+    summary = parse_line(out.splitlines()[-1]).summary
     assert summary["outcome"] == "complete" and summary["steps"] == 50 and summary["moved"]
     assert [agent.returncode for agent in agents] == [0, 0]

@@ -2,7 +2,6 @@
 not run more than 500 steps ahead of what the recorder has flushed to disk, from step 0
 on, and the log is readable however early the recorder is killed."""
 
-import json
 import os
 import signal
 import subprocess
@@ -15,6 +14,7 @@ from conftest import StateWatch, launcher_exited, left_behind, logs_dir, wait_fo
 from bus.session import free_tcp_port
 from recorder.log import read_log
 from recorder.recover import recover
+from world.stdout import LineKind, parse_line
 
 pytestmark = pytest.mark.processes
 
@@ -23,8 +23,8 @@ LEAD = 500  # world/__main__.py's default --recorder-lead
 
 
 def world_summary(logs: Path) -> dict:
-    lines = (logs / "world.log").read_text().splitlines()
-    return json.loads(next(x for x in lines if x.startswith("summary "))[len("summary ") :])
+    lines = map(parse_line, (logs / "world.log").read_text().splitlines())
+    return next(x.summary for x in lines if x.kind is LineKind.SUMMARY)
 
 
 @pytest.mark.parametrize("at", [1, 300, 3000])
