@@ -63,7 +63,7 @@ from agents.shapes import shape_from_spec
 from deploy.inproc import run_inproc
 from recorder import frechet_kernels as kernels
 from recorder.frechet import frechet, frechet_pruned, frechet_reference
-from recorder.log import read_log
+from recorder.logfile.log import read_log
 from recorder.metric import complete_periods, period_curves, run_data, score_period
 from recorder.similarity import Similarity
 
@@ -314,7 +314,7 @@ def bench_end_to_end(workdir: Path) -> list[Bar]:
         f"   end to end, numba cache in place: {min(warm):.2f} s best, "
         f"{statistics.median(warm):.2f} s median of {len(warm)}"
     )
-    print(f"   of which reading the log (recorder.log.read_log): {reading:.2f} s")
+    print(f"   of which reading the log (recorder.logfile.log.read_log): {reading:.2f} s")
     print(f"   first run on a machine (empty numba cache: compiles the kernels): {cold:.2f} s")
     load = os.getloadavg()[0] if hasattr(os, "getloadavg") else float("nan")
     print(f"   ({os.cpu_count()} CPUs, load average {load:.2f})")

@@ -30,7 +30,7 @@ import deploy.inproc
 from agents.runconfig import RunConfig
 from deploy.inproc import run_inproc
 from recorder.foxglove import ReferenceViewBuilder, ViewBuilder
-from recorder.log import LogReader
+from recorder.logfile.log import LogReader
 
 BUILDERS = {"ViewBuilder": ViewBuilder, "ReferenceViewBuilder": ReferenceViewBuilder}
 

@@ -1,4 +1,4 @@
-"""Reading a run log: messages per second of recorder.mcap_reader against mcap's StreamReader.
+"""Reading a run log: messages per second of logfile.mcap_reader against mcap's StreamReader.
 
     python benchmarks/bench_log_read.py            # a 30-agent, 1000-step log
     python benchmarks/bench_log_read.py --quick    # 200 steps
@@ -7,7 +7,7 @@ Writes a log with the in-process runner (viewing channels included, as a run wri
 it), then, alternating the two in this process and keeping each one's best of
 ``--repeat`` passes:
 
-1. the records alone: ``read_records`` (recorder/mcap_reader.py) against
+1. the records alone: ``read_records`` (recorder/logfile/mcap_reader.py) against
    ``mcap.stream_reader.StreamReader`` (the reference), each a whole pass over the file;
 2. what a caller gets: ``LogReader.messages()`` (which reads with the fast reader)
    against the same loop over the reference's records (LogReader as it read before).
@@ -33,8 +33,8 @@ from results import record
 
 from agents.runconfig import RunConfig
 from deploy.inproc import run_inproc
-from recorder.log import LogMessage, LogReader
-from recorder.mcap_reader import MESSAGE, read_records, reference_records
+from recorder.logfile.log import LogMessage, LogReader
+from recorder.logfile.mcap_reader import MESSAGE, read_records, reference_records
 
 
 def count_fast(path: Path) -> int:

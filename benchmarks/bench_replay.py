@@ -27,7 +27,7 @@ from bus.callbacks import direct
 from bus.session import BusConfig, free_tcp_port
 from bus.shell import open_when_ready
 from deploy.inproc import run_inproc
-from recorder.log import LogReader
+from recorder.logfile.log import LogReader
 from recorder.replay import Selection, select
 
 HANDLERS = {

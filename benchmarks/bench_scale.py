@@ -41,7 +41,7 @@ from agents.runconfig import RunConfig  # noqa: E402
 from bus import keys  # noqa: E402
 from deploy.multihost.lan import Lan, LanError, Placement, run_across, unavailable  # noqa: E402
 from deploy.swarm import SwarmOptions, run_swarm  # noqa: E402
-from recorder.log import read_log  # noqa: E402
+from recorder.logfile.log import read_log  # noqa: E402
 
 TICKS = os.sysconf("SC_CLK_TCK")
 MULTIHOST = ROOT / "deploy" / "multihost"

@@ -25,7 +25,7 @@ from bus import keys
 from bus.messages import WorldState
 from deploy.secure import init
 from deploy.swarm import SwarmOptions, run_swarm
-from recorder.log import read_log
+from recorder.logfile.log import read_log
 
 
 def one(config: RunConfig, out: Path, profile: str, auth: str, keys_dir: Path) -> dict:

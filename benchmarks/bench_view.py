@@ -41,7 +41,7 @@ from deploy.inproc import run_inproc
 from deploy.swarm import SwarmOptions, run_swarm
 from recorder.core import Recorder
 from recorder.foxglove import TOPICS, TRAIL_POINTS, ViewBuilder
-from recorder.log import LogWriter, read_log
+from recorder.logfile.log import LogWriter, read_log
 
 BAR_SHARE = 0.9
 

@@ -20,7 +20,7 @@ from bus.session import free_tcp_port
 from deploy.inproc import run_inproc
 from deploy.summary import RunReport, outcome
 from deploy.swarm import SwarmOptions, run_swarm
-from recorder.log import read_log
+from recorder.logfile.log import read_log
 
 INTRUDER = Path(__file__).resolve().parents[1] / "tests" / "deploy" / "intruder.py"
 

@@ -28,7 +28,7 @@ from tqdm import tqdm
 
 from agents.runconfig import RunConfig
 from deploy.inproc import run_inproc
-from recorder.log import read_log
+from recorder.logfile.log import read_log
 from recorder.metric import evaluate_log, metric_topics
 
 

@@ -27,7 +27,7 @@ from agents.shapes import shape_from_spec
 from bus import keys
 from deploy.summary import Scores
 from recorder.errors import RecorderError
-from recorder.log import LogMessage, RunLog, read_log
+from recorder.logfile.log import LogMessage, RunLog, read_log
 
 T = TypeVar("T")
 MAX_EVAL_AGENTS = 1000  # above it, a period takes seconds: say how to score it instead

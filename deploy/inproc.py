@@ -29,7 +29,7 @@ from agents.shapes import shape_from_spec
 from bus import keys
 from bus.messages import Event
 from recorder.foxglove import ViewBuilder
-from recorder.log import LogWriter
+from recorder.logfile.log import LogWriter
 from recorder.view import LiveView, Tap
 from world.engine import StepEngine
 from world.model import WorldModel

@@ -29,7 +29,7 @@ from recorder.checks import (
     TokenBucket,
     quarantine_record,
 )
-from recorder.log import LogWriter, quarantine_topic
+from recorder.logfile.log import LogWriter, quarantine_topic
 from recorder.steps import StepOrder, step_ns
 
 UNSIGNED_WARNING = 10  # world states failing the signature check before any passed: say so

@@ -46,7 +46,7 @@ from bus.session import SPOKE_RUNTIME, BusConfig, free_tcp_port, local_connect_e
 from bus.shell import log, open_bus, reliable_publisher
 from bus.stopflag import StopFlag, Stopped, signal_status
 from recorder.errors import RecorderError
-from recorder.log import LogMessage, LogWriter, read_log
+from recorder.logfile.log import LogMessage, LogWriter, read_log
 
 NAME = "replay"
 REPLAYED = "/replayed"  # the suffix of the new node's topics in CF.mcap

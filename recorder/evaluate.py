@@ -36,7 +36,7 @@ from tqdm import tqdm
 
 from bus.stopflag import signal_status
 from recorder.errors import LogError, RecorderError
-from recorder.log import read_log, real_path
+from recorder.logfile.log import read_log, real_path
 from recorder.metric import (
     DEFAULT_EFFORT,
     DEFAULT_SEED,

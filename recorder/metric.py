@@ -41,7 +41,7 @@ from agents.shapes import Shape, shape_from_spec
 from bus import keys
 from recorder.errors import EvaluationError, LogError
 from recorder.frechet import checked_batches
-from recorder.log import WRONG_AGENTS, RunLog, quarantine_topic
+from recorder.logfile.log import WRONG_AGENTS, RunLog, quarantine_topic
 from recorder.similarity import DEFAULT_EFFORT, DEFAULT_SEED, Similarity, fit_similarity
 
 MAX_RESAMPLE = 32  # cells of a table grow with M (the band) to M^2 (the whole table)

@@ -146,7 +146,7 @@ def _record(
         reliability=zenoh.Reliability.RELIABLE,
         allowed_destination=zenoh.Locality.REMOTE,
     )
-    reported = recorder.flushed  # the log's header is on disk (recorder.log), and what it copied
+    reported = recorder.flushed  # the log's header is on disk (LogWriter), and what it copied
     flushed_pub.put(Flushed(reported).encode())
     started = reported_at = time.monotonic()
     world_seen = False

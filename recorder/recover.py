@@ -27,9 +27,9 @@ from typing import IO
 from mcap.records import Channel, DataEnd, Header, Message, Metadata, Schema
 
 from recorder.errors import LogError, RecorderError
-from recorder.log import check_input, real_path
-from recorder.mcap_reader import DAMAGED, reference_stream
-from recorder.mcap_writer import FastWriter
+from recorder.logfile.log import check_input, real_path
+from recorder.logfile.mcap_reader import DAMAGED, reference_stream
+from recorder.logfile.mcap_writer import FastWriter
 
 
 class RecoverError(RecorderError, ValueError):

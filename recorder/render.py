@@ -58,7 +58,7 @@ from agents.errors import ShapeError
 from agents.runconfig import RunConfig
 from agents.shapes import shape_from_spec
 from recorder.errors import EvaluationError, RecorderError
-from recorder.log import LogReader, check_input, read_log, real_path
+from recorder.logfile.log import LogReader, check_input, read_log, real_path
 from recorder.metric import PeriodScore, evaluate_log, metric_topics, run_data, run_label
 from recorder.plots import SHAPE_SAMPLES, agent_colours, agent_ticks
 

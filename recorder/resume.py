@@ -21,7 +21,7 @@ from bus.messages import Event, WorldState
 from bus.shell import log
 from recorder.errors import RecorderError
 from recorder.foxglove import TOPICS as VIEW_TOPICS
-from recorder.log import LogWriter, Views, json_topic
+from recorder.logfile.log import LogWriter, Views, json_topic
 from recorder.recover import RecoverError, Scan, complete_records
 from recorder.steps import step_ns
 

@@ -28,7 +28,7 @@ from deploy.inproc import run_inproc
 from deploy.paper import PaperError
 from deploy.paper.experiments import Setting
 from recorder.errors import RecorderError
-from recorder.log import RunLog, read_log
+from recorder.logfile.log import RunLog, read_log
 from recorder.metric import Evaluation, evaluate_log, metric_topics
 
 

@@ -10,7 +10,7 @@ from agents.examples.constant_bearing import equilibrium_radius
 from agents.plugin import controller_spec, load_plugin
 from agents.runconfig import RunConfig
 from deploy.inproc import run_inproc
-from recorder.log import read_log
+from recorder.logfile.log import read_log
 
 
 def run(tmp_path, ref, n, steps, seed, **params):

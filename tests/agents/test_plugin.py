@@ -28,7 +28,7 @@ from agents.runconfig import RunConfig, RunConfigError
 from bus import keys
 from bus.messages import Event, Sensor
 from deploy.inproc import run_inproc
-from recorder.log import read_log
+from recorder.logfile.log import read_log
 
 PLUGINS = Path(__file__).resolve().parent / "plugins"
 
@@ -174,7 +174,7 @@ def test_a_faulty_plugin_is_reported_its_rover_stops_and_the_summary_names_it(
 
 def test_what_a_plugin_reports_shows_in_the_metrics_channel(tmp_path):
     from recorder.foxglove import METRICS_TOPIC
-    from recorder.log import LogReader
+    from recorder.logfile.log import LogReader
 
     config = config_of("agents.examples.rotated_pursuit", n=4, steps=30, gain=0.1)
     run_inproc(config, tmp_path / "a.mcap")

@@ -17,7 +17,7 @@ from bus import keys
 from bus.security import ca_file, encode
 from bus.session import free_tcp_port
 from deploy.secure import init, write_config
-from recorder.log import read_log
+from recorder.logfile.log import read_log
 from recorder.metric import evaluate_log
 
 pytestmark = pytest.mark.processes

@@ -6,7 +6,7 @@ from agents.runconfig import RunConfig
 from bus import keys
 from bus.messages import Event
 from deploy.inproc import run_inproc
-from recorder.log import read_log
+from recorder.logfile.log import read_log
 
 
 def channels(log):

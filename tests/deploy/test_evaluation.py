@@ -19,7 +19,7 @@ from deploy.evaluation import (
     summary_messages,
 )
 from deploy.inproc import run_inproc
-from recorder.log import LogWriter, read_log
+from recorder.logfile.log import LogWriter, read_log
 from recorder.metric import evaluate_log
 
 

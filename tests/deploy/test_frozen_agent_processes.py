@@ -13,7 +13,7 @@ from conftest import StateWatch, launcher_exited, left_behind, logs_dir, wait_fo
 from bus import keys
 from bus.messages import Event
 from bus.session import free_tcp_port
-from recorder.log import read_log
+from recorder.logfile.log import read_log
 
 pytestmark = pytest.mark.processes
 

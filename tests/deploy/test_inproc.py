@@ -18,7 +18,7 @@ from bus.links import LinkTable
 from bus.messages import Command, Event, Sensor
 from deploy.inproc import run_inproc
 from deploy.run_swarm import main as run_swarm_main
-from recorder.log import read_log
+from recorder.logfile.log import read_log
 from world.model import WorldModel, draw_frames, initial_positions
 
 

@@ -23,7 +23,7 @@ from bus.messages import Event
 from bus.session import free_tcp_port
 from deploy.inproc import run_inproc
 from deploy.swarm import SwarmOptions, run_swarm
-from recorder.log import read_log
+from recorder.logfile.log import read_log
 
 pytestmark = pytest.mark.processes
 

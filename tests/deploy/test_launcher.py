@@ -23,7 +23,7 @@ from deploy.summary import (
     tick_line,
 )
 from deploy.swarm import why_it_died
-from recorder.log import read_log
+from recorder.logfile.log import read_log
 from recorder.metric import evaluate_log
 
 

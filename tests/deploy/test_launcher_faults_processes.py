@@ -26,7 +26,7 @@ from conftest import (
 from agents.runconfig import RunConfig
 from bus import keys
 from bus.messages import Event
-from recorder.log import read_log
+from recorder.logfile.log import read_log
 
 pytestmark = pytest.mark.processes
 

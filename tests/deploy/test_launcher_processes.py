@@ -25,7 +25,7 @@ from bus import keys
 from bus.messages import Event
 from bus.session import free_tcp_port, guest_config
 from bus.shell import open_when_ready
-from recorder.log import read_log
+from recorder.logfile.log import read_log
 
 pytestmark = pytest.mark.processes
 

@@ -11,7 +11,7 @@ from deploy.inproc import run_inproc
 from deploy.options import controller_params
 from deploy.run_swarm import build_parser
 from deploy.run_swarm import main as run_swarm_main
-from recorder.log import read_log
+from recorder.logfile.log import read_log
 
 PLUGINS = Path(__file__).resolve().parents[1] / "agents" / "plugins"
 

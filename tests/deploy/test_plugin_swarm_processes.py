@@ -16,7 +16,7 @@ from bus.links import LinkTable
 from bus.messages import Event
 from deploy.inproc import run_inproc
 from deploy.swarm import SwarmOptions, run_swarm
-from recorder.log import read_log
+from recorder.logfile.log import read_log
 
 pytestmark = pytest.mark.processes
 

@@ -13,7 +13,7 @@ import pytest
 from conftest import StateWatch, launcher_exited, left_behind, logs_dir, wait_for_processes
 
 from bus.session import free_tcp_port
-from recorder.log import read_log
+from recorder.logfile.log import read_log
 from recorder.recover import recover
 
 pytestmark = pytest.mark.processes

@@ -44,7 +44,7 @@ from bus.session import free_tcp_port, guest_config, open_session
 from deploy import run_swarm as run_swarm_cli
 from deploy.swarm import SwarmOptions, run_swarm
 from recorder.errors import LogError
-from recorder.log import read_log
+from recorder.logfile.log import read_log
 
 processes = pytest.mark.processes  # every test here but the command-line checks
 

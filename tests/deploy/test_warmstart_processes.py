@@ -12,7 +12,7 @@ from pathlib import Path
 import pytest
 from conftest import left_behind, logs_dir, read_pids, wait_for, wait_for_processes
 
-from recorder.log import read_log
+from recorder.logfile.log import read_log
 
 pytestmark = pytest.mark.processes
 

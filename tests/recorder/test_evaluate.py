@@ -10,7 +10,7 @@ from bus import keys
 from bus.messages import Event
 from deploy.inproc import run_inproc
 from recorder.evaluate import main
-from recorder.log import LogWriter, read_log
+from recorder.logfile.log import LogWriter, read_log
 from recorder.metric import evaluate_log
 from recorder.plots import COLOURBAR, PANEL, ROW_TITLE
 

@@ -16,7 +16,7 @@ from bus import keys
 from bus.messages import Event, Telemetry, WorldState, pack
 from deploy.inproc import run_inproc
 from recorder.evaluate import build_parser, main
-from recorder.log import (
+from recorder.logfile.log import (
     BEYOND_RUN,
     CONFLICTING,
     FAR_AWAY,

@@ -27,7 +27,7 @@ from recorder.foxglove import (
     TRAIL_POINTS,
     ViewBuilder,
 )
-from recorder.log import LogWriter, read_log
+from recorder.logfile.log import LogWriter, read_log
 from recorder.resume import open_log
 from recorder.similarity import umeyama
 

@@ -11,7 +11,7 @@ from bus import keys
 from bus.messages import Event, Telemetry, WorldState
 from deploy.inproc import run_inproc
 from recorder.errors import EvaluationError
-from recorder.log import LogWriter, read_log
+from recorder.logfile.log import LogWriter, read_log
 from recorder.metric import complete_periods, evaluate_log, period_curves, refine, run_data
 from recorder.similarity import Similarity, agent_distances, fit_similarity, umeyama
 

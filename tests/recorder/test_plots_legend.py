@@ -9,7 +9,7 @@ from agents.runconfig import RunConfig
 from bus.links import LinkTable
 from deploy.inproc import run_inproc
 from recorder.evaluate import main
-from recorder.log import read_log
+from recorder.logfile.log import read_log
 from recorder.metric import evaluate_log
 from recorder.plots import config_fields, legend_labels
 

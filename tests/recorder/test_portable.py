@@ -25,7 +25,7 @@ from agents.runconfig import RunConfig
 from agents.shapes import shape_from_spec
 from deploy.inproc import run_inproc
 from recorder import similarity
-from recorder.log import read_log
+from recorder.logfile.log import read_log
 from recorder.metric import complete_periods, desired_points, period_curves, run_data
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -34,7 +34,7 @@ SHAPES = ("fourier1", "fourier3", "square", "star", "heart", "circle")
 SCORE = """
 import json, sys
 import numba
-from recorder.log import read_log
+from recorder.logfile.log import read_log
 from recorder.metric import evaluate_log
 out = {"cpu": numba.config.CPU_NAME or "host"}
 for path in sys.argv[1:]:

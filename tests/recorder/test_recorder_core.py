@@ -23,7 +23,7 @@ from bus.signing import Signer, new_secret
 from recorder.__main__ import parse, record_option
 from recorder.checks import QUARANTINE_BURST, QUARANTINE_RATE, VIEWING
 from recorder.core import Recorder
-from recorder.log import LogWriter, quarantine_topic, read_log
+from recorder.logfile.log import LogWriter, quarantine_topic, read_log
 from recorder.resume import ResumeError, open_log, previous_path
 from recorder.steps import step_ns
 
@@ -278,7 +278,7 @@ def test_an_existing_out_is_refused(tmp_path, capsys):
 
 
 def test_a_writer_whose_start_fails_closes_its_file(tmp_path, monkeypatch):
-    import recorder.log as log_module
+    import recorder.logfile.log as log_module
 
     opened = []
     real_open = open

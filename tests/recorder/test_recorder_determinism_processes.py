@@ -18,7 +18,7 @@ from agents.runconfig import RunConfig
 from bus import keys
 from bus.links import LinkTable
 from bus.messages import Command, Event, Sensor, WorldState
-from recorder.log import read_log
+from recorder.logfile.log import read_log
 from recorder.steps import step_ns
 
 pytestmark = pytest.mark.processes

@@ -22,7 +22,7 @@ from bus.shell import open_when_ready
 from bus.signing import new_secret
 from recorder.checks import QUARANTINE_BURST, QUARANTINE_RATE
 from recorder.errors import LogError
-from recorder.log import quarantine_topic, read_log
+from recorder.logfile.log import quarantine_topic, read_log
 
 pytestmark = pytest.mark.processes
 

@@ -14,7 +14,7 @@ from recorder_procs import Procs
 from agents.runconfig import RunConfig
 from bus import keys
 from recorder.evaluate import main as evaluate_main
-from recorder.log import LogWriter, read_log
+from recorder.logfile.log import LogWriter, read_log
 from recorder.recover import default_out, main
 
 pytestmark = pytest.mark.processes

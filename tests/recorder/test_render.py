@@ -14,7 +14,7 @@ from agents.runconfig import RunConfig
 from bus import keys
 from bus.messages import WorldState
 from deploy.inproc import run_inproc
-from recorder.log import LogReader, LogWriter
+from recorder.logfile.log import LogReader, LogWriter
 from recorder.metric import PeriodScore
 from recorder.render import (
     DEFAULT_SECONDS,

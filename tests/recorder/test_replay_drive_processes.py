@@ -18,7 +18,7 @@ from bus.links import LinkTable
 from bus.messages import Command, Sensor, Telemetry
 from deploy.inproc import run_inproc
 from recorder.drive import REPLAYED, distances, parse_set, recorded_controller
-from recorder.log import LogReader, read_log
+from recorder.logfile.log import LogReader, read_log
 
 pytestmark = pytest.mark.processes
 

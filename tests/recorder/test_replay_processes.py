@@ -19,7 +19,7 @@ from bus.callbacks import direct
 from bus.session import BusConfig, free_tcp_port
 from bus.shell import open_when_ready
 from deploy.inproc import run_inproc
-from recorder.log import LogReader, quarantine_topic
+from recorder.logfile.log import LogReader, quarantine_topic
 from recorder.replay import Selection, is_record, message_step, select
 
 pytestmark = pytest.mark.processes

@@ -16,7 +16,7 @@ from agents.runconfig import RunConfig
 from deploy import run_swarm
 from deploy.inproc import run_inproc
 from recorder.foxglove import SCENE_TOPIC
-from recorder.log import read_log
+from recorder.logfile.log import read_log
 from recorder.view import LiveView, ViewError, check_view_port
 
 RUN_SWARM = Path(__file__).resolve().parents[2] / "deploy" / "run_swarm.py"

@@ -14,7 +14,7 @@ from foxglove_client import check_increasing, free_port, scenes
 from agents.runconfig import RunConfig
 from deploy.inproc import run_inproc
 from recorder.foxglove import SCENE_TOPIC
-from recorder.log import read_log
+from recorder.logfile.log import read_log
 
 pytestmark = pytest.mark.processes
 

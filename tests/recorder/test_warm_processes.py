@@ -23,7 +23,7 @@ import json, sys
 import numba
 from recorder import frechet_kernels as kernels
 from recorder.frechet import frechet, frechet_many, frechet_pruned
-from recorder.log import read_log
+from recorder.logfile.log import read_log
 from recorder.metric import evaluate_log
 import numpy as np
 evaluate_log(read_log(sys.argv[1]), resample=2, workers=1)

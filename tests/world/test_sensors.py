@@ -11,7 +11,7 @@ import pytest
 from agents.runconfig import RunConfig
 from bus.messages import Command
 from deploy.inproc import run_inproc
-from recorder.log import read_log
+from recorder.logfile.log import read_log
 from world.engine import StepEngine
 from world.errors import WorldError
 from world.model import WorldModel

@@ -9,7 +9,7 @@ from bus import keys
 from deploy.inproc import run_inproc
 from deploy.runid import logs_dir
 from deploy.swarm import SwarmOptions, run_swarm
-from recorder.log import read_log
+from recorder.logfile.log import read_log
 
 pytestmark = pytest.mark.processes
 

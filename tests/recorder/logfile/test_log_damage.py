@@ -7,7 +7,7 @@ import pytest
 from agents.runconfig import RunConfig
 from deploy.inproc import run_inproc
 from recorder.errors import LogError
-from recorder.log import read_log
+from recorder.logfile.log import read_log
 from recorder.recover import main as recover_main
 
 

@@ -11,8 +11,8 @@ from bus import keys
 from bus.messages import WorldState
 from deploy.inproc import run_inproc
 from recorder.errors import LogError
-from recorder.log import LogWriter, read_log
-from recorder.mcap_writer import FastWriter
+from recorder.logfile.log import LogWriter, read_log
+from recorder.logfile.mcap_writer import FastWriter
 
 
 def fill(writer):

@@ -15,13 +15,13 @@ from mcap.records import Chunk, Message
 from mcap.stream_reader import StreamReader
 from mcap.writer import CompressionType, IndexType, Writer
 
-import recorder.mcap_reader as mcap_reader
+import recorder.logfile.mcap_reader as mcap_reader
 from agents.runconfig import RunConfig
 from bus import keys
 from deploy.inproc import run_inproc
 from recorder.errors import LogError
-from recorder.log import LogReader, LogWriter, read_log
-from recorder.mcap_reader import CHANNEL, MESSAGE, METADATA, read_records, reference_records
+from recorder.logfile.log import LogReader, LogWriter, read_log
+from recorder.logfile.mcap_reader import CHANNEL, MESSAGE, METADATA, read_records, reference_records
 
 # what LogReader turns into ``truncated`` or "not an MCAP log"
 LOG_READER_CATCHES = (McapError, EOFError, ValueError, OSError, struct.error)

@@ -128,10 +128,10 @@ def test_replay_cuts_a_pause_of_years_short(files):
 
 
 def test_info_tells_what_a_hostile_log_holds_or_refuses(files):
-    status, out, err = peak(["recorder.info", files["tib-frame"]])
+    status, out, err = peak(["recorder.logfile.info", files["tib-frame"]])
     assert status == 0, err
     assert "truncated (streamed from the start)" in out and "TooLarge" in out
-    status, out, _ = peak(["recorder.info", files["step-1e9"]])
+    status, out, _ = peak(["recorder.logfile.info", files["step-1e9"]])
     assert status == 0 and "steps:       0 to 1000000000 (302 states)" in out, out
-    status, _, err = peak(["recorder.info", files["loop"]])
+    status, _, err = peak(["recorder.logfile.info", files["loop"]])
     assert status == 2 and len(err.splitlines()) == 1 and "symbolic links" in err

@@ -1,4 +1,4 @@
-"""python -m recorder.info LOG.mcap [--json]: what a run log holds, as ``mcap info`` or
+"""python -m recorder.logfile.info LOG.mcap [--json]: what a run log holds, as ``mcap info`` or
 ``ros2 bag info`` tell it.
 
 The file (size, complete or truncated), the run (its label and its configuration on one
@@ -10,7 +10,7 @@ A complete log is read from its summary section and indexes: the statistics give
 message counts and times, and only the chunks holding events, the first state and the
 last state are read (about a second for any size). A truncated log (its writer was
 killed), or one whose summary cannot be read, is streamed once from the start. Every
-chunk is read within the reader's bounds (``recorder.mcap_reader``).
+chunk is read within the reader's bounds (``recorder.logfile.mcap_reader``).
 
 Exit status 0; 2 with one line for a file that is not a run log; 141 when the reader
 of stdout goes away (``... | head``).
@@ -36,8 +36,8 @@ from bus.errors import BusError
 from bus.messages import Event, WorldState
 from recorder.errors import RecorderError
 from recorder.evaluate import EXIT_BROKEN_PIPE, _print_quietly
-from recorder.log import LogMessage, LogReader, check_input
-from recorder.mcap_reader import DAMAGED, MESSAGE, RECORD_LIMIT, chunk_at
+from recorder.logfile.log import LogMessage, LogReader, check_input
+from recorder.logfile.mcap_reader import DAMAGED, MESSAGE, RECORD_LIMIT, chunk_at
 from recorder.metric import run_label
 
 EXIT_ERROR = 2
@@ -54,7 +54,7 @@ class ChannelInfo:
 
 @dataclass(frozen=True)
 class LogInfo:
-    """What ``python -m recorder.info`` shows; ``to_dict`` is its ``--json``."""
+    """What ``python -m recorder.logfile.info`` shows; ``to_dict`` is its ``--json``."""
 
     path: str
     size: int  # bytes

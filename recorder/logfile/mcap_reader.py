@@ -5,7 +5,7 @@
 a message): 4 to 5 microseconds a message, most of reading a log. This reader takes
 the file in large pieces and each chunk's records out of its decompressed bytes with
 ``struct.unpack_from`` (about 5 times the reference's rate: benchmarks/bench_log_read.py),
-and gives only what ``recorder.log.LogReader`` uses, as tuples:
+and gives only what ``recorder.logfile.log.LogReader`` uses, as tuples:
 
     (CHANNEL, channel_id, topic)
     (MESSAGE, channel_id, log_time, data)

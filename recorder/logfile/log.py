@@ -31,8 +31,8 @@ from bus import keys
 from bus.errors import BusError
 from bus.messages import Event, Telemetry, WorldState
 from recorder.errors import LogError
-from recorder.mcap_reader import CHANNEL, DAMAGED, MESSAGE, read_records
-from recorder.mcap_writer import FastWriter
+from recorder.logfile.mcap_reader import CHANNEL, DAMAGED, MESSAGE, read_records
+from recorder.logfile.mcap_writer import FastWriter
 
 if TYPE_CHECKING:
     from recorder.foxglove import ViewBuilder, ViewMessage
@@ -393,7 +393,7 @@ class LogReader:
         seen = False
         with open(self.path, "rb") as f:
             try:
-                # tuples (recorder.mcap_reader): (MESSAGE, channel, log_time, data),
+                # tuples (recorder.logfile.mcap_reader): (MESSAGE, channel, log_time, data),
                 # (CHANNEL, channel, topic), (METADATA, name, metadata)
                 for record in read_records(f):
                     kind = record[0]

@@ -21,8 +21,8 @@ from agents.runconfig import RunConfig
 from bus import keys
 from bus.messages import Event, WorldState
 from deploy.inproc import run_inproc
-from recorder.log import LogWriter, read_log
-from recorder.mcap_reader import RECORD_LIMIT
+from recorder.logfile.log import LogWriter, read_log
+from recorder.logfile.mcap_reader import RECORD_LIMIT
 
 RUN = "hostile"
 DEPTH = 100_000

@@ -1,4 +1,4 @@
-"""python -m recorder.info (issue 23 item 15): what a log holds, read from its summary and
+"""python -m recorder.logfile.info (issue 23 item 15): what a log holds, read from its summary and
 indexes when it has them, streamed when it is truncated; the same answers both ways."""
 
 import json
@@ -10,8 +10,8 @@ from agents.runconfig import RunConfig
 from bus import keys
 from bus.messages import Event
 from deploy.inproc import run_inproc
-from recorder.info import log_info, main
-from recorder.log import LogWriter, read_log
+from recorder.logfile.info import log_info, main
+from recorder.logfile.log import LogWriter, read_log
 
 RUN = "info"
 
