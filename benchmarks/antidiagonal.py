@@ -3,7 +3,7 @@
 The table is filled one anti-diagonal at a time: cell (i, j) depends on anti-diagonals
 i + j - 1 and i + j - 2 only, so each anti-diagonal is a few vector operations on the
 previous two. It is exact, but it pays numpy's per-call overhead n + m times: measured
-here, about 100 times slower than the compiled loop of ``recorder.frechet`` at
+here, about 100 times slower than the compiled loop of ``recorder.evaluate.frechet`` at
 100 x 100 points and 20 to 100 times slower at 5000 x 5000. A transform search
 evaluates thousands of 100 x 100 tables per period, so the evaluator uses the compiled
 loop; ``bench_evaluator.py`` keeps this one for the comparison (and checks its value).
@@ -14,7 +14,7 @@ from __future__ import annotations
 import numpy as np
 
 from recorder.errors import CurveError
-from recorder.frechet import as_curve
+from recorder.evaluate.frechet import as_curve
 
 
 def frechet_antidiagonal(p: object, q: object) -> float:

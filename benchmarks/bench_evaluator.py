@@ -1,4 +1,4 @@
-"""Speed and quality of the offline evaluator (recorder.frechet, recorder.similarity).
+"""Speed and quality of the offline evaluator (recorder.evaluate: frechet, similarity).
 
     pip install -e ".[bench]"                       # similaritymeasures, the baseline
                                                     # (without it parts 1 and 2 are skipped)
@@ -25,13 +25,13 @@ reference, a d(s) worse than the baseline's) always exits 1.
 3. ``python -m recorder.evaluate`` on a 1000-step, 30-agent log, end to end (a fresh
    interpreter: imports, reading, scoring, printing). Bar: under 5 seconds with numba's
    cache in place; the first run on a machine, which compiles, is reported beside it.
-4. The kernels' cost a table cell (``recorder.frechet_kernels``): one row a sweep, four
+4. The kernels' cost a table cell (``recorder.evaluate.frechet_kernels``): one row a sweep, four
    rows a sweep (each cell waits on its left neighbour, so four rows give four
    independent chains: measured 4.7 against 1.1 ns a cell when it was written), and
    the pruned band on curves that follow each other (when written: 2.7 ns a cell of
    the band against 1.2 for the whole table; ``WIDE_BAND`` and ``WIDE_COUNT`` sit where
    the two cost the same). No bar: the figures that the kernels' comments rest on.
-5. The transform search's quality at effort 1 (``recorder.similarity.search``): every
+5. The transform search's quality at effort 1 (``recorder.evaluate.similarity.search``): every
    period of the 3-agent run scored at effort 1 and at effort 8, the relative excess of
    effort 1 over the better of the two. When the schedule was chosen (against much
    longer searches and a differential evolution of 20,000 candidates), 118 of 120
@@ -61,11 +61,11 @@ from results import record
 from agents.runconfig import RunConfig
 from agents.shapes import shape_from_spec
 from deploy.inproc import run_inproc
-from recorder import frechet_kernels as kernels
-from recorder.frechet import frechet, frechet_pruned, frechet_reference
+from recorder.evaluate import frechet_kernels as kernels
+from recorder.evaluate.frechet import frechet, frechet_pruned, frechet_reference
+from recorder.evaluate.metric import complete_periods, period_curves, run_data, score_period
+from recorder.evaluate.similarity import Similarity
 from recorder.logfile.log import read_log
-from recorder.metric import complete_periods, period_curves, run_data, score_period
-from recorder.similarity import Similarity
 
 INSTALL = 'pip install -e ".[bench]"'
 

@@ -28,8 +28,8 @@ from tqdm import tqdm
 
 from agents.runconfig import RunConfig
 from deploy.inproc import run_inproc
+from recorder.evaluate.metric import evaluate_log, metric_topics
 from recorder.logfile.log import read_log
-from recorder.metric import evaluate_log, metric_topics
 
 
 @dataclass(frozen=True)

@@ -8,7 +8,7 @@ longer than scoring three periods. So only the messages of the three periods are
 (``summary_messages``: their step is read from the payload's first bytes, without decoding
 it), and an in-process run hands them over as it writes them (``SummaryTap``), the first
 period scored in a thread while the run goes on. Both give exactly the scores that
-``recorder.metric.evaluate_log`` gives those periods of the whole log (the cases where they
+``recorder.evaluate.metric.evaluate_log`` gives those periods of the whole log (the cases where they
 could differ, such as a missing telemetry message, fall back to decoding everything);
 ``tests/deploy/test_evaluation.py`` checks it and ``benchmarks/bench_summary.py`` measures
 what the summary adds to a run.
@@ -56,7 +56,7 @@ def peek_step(payload: bytes) -> int | None:
 def shown_periods(ks: Iterable[int], period: int, steps: int) -> list[int]:
     """The indexes s of the first and the last two complete periods, given the steps of
     the states present (steps beyond the run's last are not counted), as
-    ``recorder.metric.complete_periods`` counts them."""
+    ``recorder.evaluate.metric.complete_periods`` counts them."""
     present = {k for k in ks if 0 <= k <= steps}
     if not present:
         return []
@@ -162,7 +162,7 @@ def in_background(fn: Callable[..., T], *args: object) -> Future[T]:
 def _score_first(config: RunConfig, messages: list[LogMessage]):
     """The first period's score from its messages, or None where the messages written
     later could still change it (a step of an agent without its own telemetry)."""
-    from recorder.metric import complete_periods, run_data, score_period
+    from recorder.evaluate.metric import complete_periods, run_data, score_period
 
     log = RunLog(Path("(in-process)"), config, messages)
     run = run_data(log)
@@ -194,7 +194,7 @@ def _shown_scores(
     periods ``expected`` only (None: it is the whole log); if they do not give those
     periods exactly as the whole log would, ``whole()`` is read and scored instead.
     ``first``: the first period's score (or None), being computed."""
-    from recorder.metric import complete_periods, run_data, score_period
+    from recorder.evaluate.metric import complete_periods, run_data, score_period
 
     config = log.config
     run = run_data(log)
@@ -232,7 +232,7 @@ def _all_periods(log: RunLog, progress: bool):
 
     from tqdm import tqdm
 
-    from recorder.metric import evaluate_log
+    from recorder.evaluate.metric import evaluate_log
 
     bar = tqdm(total=0, unit="period", desc="d(s)", file=sys.stderr, disable=not progress)
     try:
@@ -261,7 +261,7 @@ def quick_scores(
         note("d(s): scoring the first and the last two complete periods (--no-eval skips this)")
     else:
         note("d(s): scoring every period for the figure (--no-eval skips this)")
-    from recorder.metric import metric_topics  # numba: imported only once d(s) is asked for
+    from recorder.evaluate.metric import metric_topics  # numba: only once d(s) is asked for
 
     def read(topics=metric_topics) -> RunLog:
         size = path.stat().st_size if path.exists() else 0
@@ -271,7 +271,7 @@ def quick_scores(
 
     try:
         if plot is not None:
-            from recorder.plots import plot_metric  # matplotlib: only for the figure
+            from recorder.evaluate.plots import plot_metric  # matplotlib: only for the figure
 
             log = read(None)
             _check_size(log.config, path)

@@ -39,7 +39,7 @@ from deploy.paper.figures import (
 )
 from deploy.paper.report import Context, compose
 from deploy.paper.runner import RunResult, Timing, run_all, score_log
-from recorder.plots import plot_trajectories
+from recorder.evaluate.plots import plot_trajectories
 
 ROOT = Path(__file__).resolve().parents[1]
 NOISE_STUDY = ROOT / "benchmarks" / "noise_study.py"

@@ -6,7 +6,7 @@
 Every combination of the grid's values (a ``Grid``) is a setting
 (``deploy.paper.experiments.Setting``); each setting runs once per seed, in process by
 default (``deploy.paper.runner.run_one``: ``deploy.inproc.run_inproc``, scored by
-``recorder.metric.evaluate_log``), or as a swarm of OS processes on the Zenoh bus with
+``recorder.evaluate.metric.evaluate_log``), or as a swarm of OS processes on the Zenoh bus with
 ``--bus`` (``deploy.swarm.run_swarm``), over worker processes. Each finished run (a
 cell) is saved at once in ``OUT/cells/``; a rerun skips the cells already there. At the
 end ``OUT`` holds ``runs.csv`` and ``runs.json`` (d(s) per period, formed, broke up, per

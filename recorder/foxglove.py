@@ -13,7 +13,7 @@ time, msgpack payload) and returns the viewing messages they make, each a
   and a line to its predecessor. The entity
   ``shape`` (metadata: the step ``k`` and the ``fit``) is the desired shape as a
   closed line: laid over the latest complete period by the closed-form least-squares
-  similarity fit (``recorder.similarity.umeyama``, the evaluator's starting point, not
+  similarity fit (``recorder.evaluate.similarity.umeyama``, the evaluator's starting point, not
   its Fréchet search), or, before a period is complete, faint at the initial frame
   (scale 1/eta, unrotated, centred on the rovers).
 - ``/events``: each event as a ``foxglove.Log``.
@@ -62,7 +62,7 @@ from bus import keys
 from bus.errors import MessageError
 from bus.messages import Event, unpack
 from recorder.errors import EvaluationError
-from recorder.similarity import Similarity, umeyama
+from recorder.evaluate.similarity import Similarity, umeyama
 
 SCENE_TOPIC = "/scene"
 EVENTS_TOPIC = "/events"

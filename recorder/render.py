@@ -4,12 +4,12 @@
     python -m recorder.render LOG.mcap --out run.gif ...
     python -m recorder.render LOG.mcap --step K --out K.png
 
-Each frame shows the desired shape under the evaluator's fit (``recorder.metric``: the
+Each frame shows the desired shape under the evaluator's fit (``recorder.evaluate.metric``: the
 similarity e, theta, x_t, y_t of the period holding the frame's step where that period is
 scored; before the first scored period the first one's, after the last the last one's),
 each rover's desired point on it (ring), each rover with its last ``--trail`` positions
 and a line to its predecessor i + 1 mod N, one colour per agent (the colour map of
-``recorder.plots``), lost rovers in grey, and in a corner the step, the emulated time and
+``recorder.evaluate.plots``), lost rovers in grey, and in a corner the step, the emulated time and
 the current period's d(s).
 
 Timing: ``--speed S`` is in run steps per second of video, so a frame advances S / fps
@@ -58,9 +58,9 @@ from agents.errors import ShapeError
 from agents.runconfig import RunConfig
 from agents.shapes import shape_from_spec
 from recorder.errors import EvaluationError, RecorderError
+from recorder.evaluate.metric import PeriodScore, evaluate_log, metric_topics, run_data, run_label
+from recorder.evaluate.plots import SHAPE_SAMPLES, agent_colours, agent_ticks
 from recorder.logfile.log import LogReader, check_input, read_log, real_path
-from recorder.metric import PeriodScore, evaluate_log, metric_topics, run_data, run_label
-from recorder.plots import SHAPE_SAMPLES, agent_colours, agent_ticks
 
 EXIT_ERROR = 2
 EXIT_INTERRUPTED = 130

@@ -1,8 +1,8 @@
 """setuptools' build backend, and for an editable install the evaluator's kernels compiled.
 
 ``pip install -e .`` builds with this backend (pyproject.toml, ``[build-system]``). After
-setuptools has built the editable wheel, ``python -m recorder.warm`` runs once from the
-source tree, so that numba's cache (``recorder/__pycache__``, which the editable install
+setuptools has built the editable wheel, ``python -m recorder.evaluate.warm`` runs once from the
+source tree, so that numba's cache (``recorder/evaluate/__pycache__``, which the editable install
 imports from) holds the kernels before the first evaluation: the first d(s) after the
 install costs what the second does. It runs with the build environment's numba; if the
 install then picks another numba version the cache is not used and the first evaluation
@@ -36,7 +36,7 @@ def build_editable(wheel_directory, config_settings=None, metadata_directory=Non
     name = _setuptools.build_editable(wheel_directory, config_settings, metadata_directory)
     env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(ROOT), *sys.path])}
     done = subprocess.run(
-        [sys.executable, "-m", "recorder.warm"], cwd=ROOT, env=env, capture_output=True, text=True
+        [sys.executable, "-m", "recorder.evaluate.warm"], cwd=ROOT, env=env, capture_output=True, text=True
     )
     if done.returncode != 0:
         print(

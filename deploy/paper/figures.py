@@ -1,7 +1,7 @@
 """The report's figures: shapes, d(s) with a band over seeds, the sweeps, bus vs in-process.
 
 Drawn on ``matplotlib.figure.Figure`` with the Agg canvas (no pyplot state), like
-``recorder.plots``, whose trajectory snapshots the report reuses.
+``recorder.evaluate.plots``, whose trajectory snapshots the report reuses.
 """
 
 from __future__ import annotations
@@ -19,7 +19,7 @@ from matplotlib.ticker import FuncFormatter, NullFormatter
 from agents.shapes import shape_from_spec
 from deploy.paper.experiments import Entry
 from deploy.paper.runner import RunResult, band
-from recorder.metric import Evaluation
+from recorder.evaluate.metric import Evaluation
 
 DPI = 100
 D_LABEL = "d(s) (u, log scale)"

@@ -600,8 +600,8 @@ def compose(plan: Plan, results: Results, ctx: Context, paper: Published = PUBLI
         "and 0.1 at N = 30; the square, heart and star; the per-period average of beta), "
         f"rerun on the in-process runner (deterministic, lockstep) with {seeds} seeds per setting "
         f"({', '.join(map(str, plan.seeds))}), scored by the project's evaluator "
-        "(`recorder.metric.evaluate_log`, resample 1, effort 1). Every curve is the median "
-        "over the seeds with a band from the smallest to the largest, so that a trend can "
+        "(`recorder.evaluate.metric.evaluate_log`, resample 1, effort 1). Every curve is the "
+        "median over the seeds with a band from the smallest to the largest, so that a trend can "
         "be told from luck."
     )
     add("")

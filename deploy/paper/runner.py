@@ -1,7 +1,7 @@
 """Run and score the report's runs: in-process, deterministic, spread over the cores.
 
 Each run is ``deploy.inproc.run_inproc`` into a temporary log, scored by
-``recorder.metric.evaluate_log`` (one thread: the runs, not the periods, are spread over
+``recorder.evaluate.metric.evaluate_log`` (one thread: the runs, not the periods, are spread over
 the cores), its per-period beta averages and rotations read from the agents' telemetry,
 and its log deleted. Worker processes are started with the spawn method (no fork of a
 process that holds threads); the main process compiles (or loads) numba's kernels once
@@ -28,8 +28,8 @@ from deploy.inproc import run_inproc
 from deploy.paper import PaperError
 from deploy.paper.experiments import Setting
 from recorder.errors import RecorderError
+from recorder.evaluate.metric import Evaluation, evaluate_log, metric_topics
 from recorder.logfile.log import RunLog, read_log
-from recorder.metric import Evaluation, evaluate_log, metric_topics
 
 
 @dataclass(frozen=True)

@@ -35,10 +35,10 @@ from bus import keys
 from bus.errors import BusError
 from bus.messages import Event, WorldState
 from recorder.errors import RecorderError
-from recorder.evaluate import EXIT_BROKEN_PIPE, _print_quietly
+from recorder.evaluate.cli import EXIT_BROKEN_PIPE, _print_quietly
+from recorder.evaluate.metric import run_label
 from recorder.logfile.log import LogMessage, LogReader, check_input
 from recorder.logfile.mcap_reader import DAMAGED, MESSAGE, RECORD_LIMIT, chunk_at
-from recorder.metric import run_label
 
 EXIT_ERROR = 2
 LOST_KINDS = ("agent-lost", "agent-timeout", "robot-lost")  # events that lose an agent

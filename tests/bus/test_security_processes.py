@@ -17,8 +17,8 @@ from bus import keys
 from bus.security import ca_file, encode
 from bus.session import free_tcp_port
 from deploy.secure import init, write_config
+from recorder.evaluate.metric import evaluate_log
 from recorder.logfile.log import read_log
-from recorder.metric import evaluate_log
 
 pytestmark = pytest.mark.processes
 

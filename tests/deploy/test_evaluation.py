@@ -1,6 +1,7 @@
 """The summary's d(s) (deploy.evaluation): the periods it shows, scored from the messages
 of those periods only (handed over by an in-process run, or picked from the log's bytes),
-equal the whole log's scores of those periods (recorder.metric.evaluate_log), bit for bit."""
+equal the whole log's scores of those periods (recorder.evaluate.metric.evaluate_log), bit for
+bit."""
 
 from __future__ import annotations
 
@@ -19,8 +20,8 @@ from deploy.evaluation import (
     summary_messages,
 )
 from deploy.inproc import run_inproc
+from recorder.evaluate.metric import evaluate_log
 from recorder.logfile.log import LogWriter, read_log
-from recorder.metric import evaluate_log
 
 
 def _config(**kw) -> RunConfig:

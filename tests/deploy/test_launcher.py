@@ -23,8 +23,8 @@ from deploy.summary import (
     tick_line,
 )
 from deploy.swarm import why_it_died
+from recorder.evaluate.metric import evaluate_log
 from recorder.logfile.log import read_log
-from recorder.metric import evaluate_log
 
 
 def run(argv, capsys):

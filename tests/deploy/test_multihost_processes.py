@@ -23,8 +23,8 @@ from bus import keys
 from bus.links import LinkTable
 from deploy.multihost.lan import Lan, LanError, Placement, run_across, unavailable
 from deploy.swarm import SwarmOptions, run_swarm
+from recorder.evaluate.metric import evaluate_log
 from recorder.logfile.log import read_log
-from recorder.metric import evaluate_log
 
 pytestmark = pytest.mark.processes
 

@@ -18,8 +18,8 @@ from bus import keys
 from bus.links import LinkTable
 from bus.messages import Command, Sensor
 from deploy.inproc import run_inproc
+from recorder.evaluate.metric import evaluate_log
 from recorder.logfile.log import read_log
-from recorder.metric import evaluate_log
 
 CASES = [
     (3, 1, "constant", "matched"),

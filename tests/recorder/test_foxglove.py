@@ -16,6 +16,7 @@ from agents.shapes import shape_from_spec
 from bus import keys
 from bus.messages import Event, Telemetry, WorldState, pack
 from deploy.inproc import run_inproc
+from recorder.evaluate.similarity import umeyama
 from recorder.foxglove import (
     EVENTS_TOPIC,
     METRICS_SCHEMA,
@@ -29,7 +30,6 @@ from recorder.foxglove import (
 )
 from recorder.logfile.log import LogWriter, read_log
 from recorder.resume import open_log
-from recorder.similarity import umeyama
 
 N, STEPS = 5, 230
 JSON_TYPES = {"integer": int, "number": float}

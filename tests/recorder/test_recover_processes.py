@@ -13,7 +13,7 @@ from recorder_procs import Procs
 
 from agents.runconfig import RunConfig
 from bus import keys
-from recorder.evaluate import main as evaluate_main
+from recorder.evaluate.cli import main as evaluate_main
 from recorder.logfile.log import LogWriter, read_log
 from recorder.recover import default_out, main
 

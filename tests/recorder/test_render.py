@@ -14,8 +14,9 @@ from agents.runconfig import RunConfig
 from bus import keys
 from bus.messages import WorldState
 from deploy.inproc import run_inproc
+from recorder.evaluate.metric import PeriodScore
+from recorder.evaluate.similarity import Similarity
 from recorder.logfile.log import LogReader, LogWriter
-from recorder.metric import PeriodScore
 from recorder.render import (
     DEFAULT_SECONDS,
     HEIGHT_RATIO,
@@ -29,7 +30,6 @@ from recorder.render import (
     main,
     read_scene,
 )
-from recorder.similarity import Similarity
 
 STEPS = 250  # two complete periods of 100 steps and half of a third
 

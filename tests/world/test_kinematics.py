@@ -16,8 +16,8 @@ from agents.runconfig import WIRE_OPTIONAL, RunConfig, RunConfigError
 from bus.links import LinkTable
 from bus.messages import Command
 from deploy.inproc import run_inproc
+from recorder.evaluate.metric import evaluate_log
 from recorder.logfile.log import read_log
-from recorder.metric import evaluate_log
 from world.engine import StepEngine
 from world.errors import WorldError
 from world.kinematics import Limits, step, step_reference, track

@@ -21,8 +21,8 @@ from bus import keys
 from bus.messages import CmdVel, Pose
 from deploy.inproc import run_inproc
 from deploy.summary import FORMED as FORMED_FRACTION
+from recorder.evaluate.metric import evaluate_log
 from recorder.logfile.log import read_log
-from recorder.metric import evaluate_log
 from world.model import draw_frames, initial_positions
 
 pytestmark = pytest.mark.processes

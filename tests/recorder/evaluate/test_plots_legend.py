@@ -8,10 +8,10 @@ import pytest
 from agents.runconfig import RunConfig
 from bus.links import LinkTable
 from deploy.inproc import run_inproc
-from recorder.evaluate import main
+from recorder.evaluate.cli import main
+from recorder.evaluate.metric import evaluate_log
+from recorder.evaluate.plots import config_fields, legend_labels
 from recorder.logfile.log import read_log
-from recorder.metric import evaluate_log
-from recorder.plots import config_fields, legend_labels
 
 BASE = RunConfig(run_id="legend", n_agents=3, steps=200, seed=4)
 

@@ -9,10 +9,10 @@ from agents.runconfig import RunConfig
 from bus import keys
 from bus.messages import Event
 from deploy.inproc import run_inproc
-from recorder.evaluate import main
+from recorder.evaluate.cli import main
+from recorder.evaluate.metric import evaluate_log
+from recorder.evaluate.plots import COLOURBAR, PANEL, ROW_TITLE
 from recorder.logfile.log import LogWriter, read_log
-from recorder.metric import evaluate_log
-from recorder.plots import COLOURBAR, PANEL, ROW_TITLE
 
 PNG = b"\x89PNG\r\n\x1a\n"
 KEYS = ["period", "d", "e", "theta", "x_t", "y_t"]

@@ -16,15 +16,15 @@ from deploy.inproc import run_inproc
 
 pytestmark = pytest.mark.processes  # compiles the kernels in a fresh cache: about a minute
 
-ROOT = Path(__file__).resolve().parents[2]
+ROOT = Path(__file__).resolve().parents[3]
 
 SCORE = """
 import json, sys
 import numba
-from recorder import frechet_kernels as kernels
-from recorder.frechet import frechet, frechet_many, frechet_pruned
+from recorder.evaluate import frechet_kernels as kernels
+from recorder.evaluate.frechet import frechet, frechet_many, frechet_pruned
 from recorder.logfile.log import read_log
-from recorder.metric import evaluate_log
+from recorder.evaluate.metric import evaluate_log
 import numpy as np
 evaluate_log(read_log(sys.argv[1]), resample=2, workers=1)
 p = np.random.default_rng(0).normal(size=(2, 30, 2))
@@ -43,7 +43,7 @@ def test_after_warm_an_evaluation_compiles_nothing(tmp_path):
     run_inproc(RunConfig(run_id="w", n_agents=3, steps=250), log, viewing=False)
     env = {**os.environ, "NUMBA_CACHE_DIR": str(tmp_path / "cache")}
     warm = subprocess.run(
-        [sys.executable, "-m", "recorder.warm"],
+        [sys.executable, "-m", "recorder.evaluate.warm"],
         cwd=ROOT, env=env, capture_output=True, text=True, timeout=900,
     )  # fmt: skip
     assert warm.returncode == 0, warm.stderr

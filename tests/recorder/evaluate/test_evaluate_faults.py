@@ -15,7 +15,8 @@ from agents.runconfig import RunConfig
 from bus import keys
 from bus.messages import Event, Telemetry, WorldState, pack
 from deploy.inproc import run_inproc
-from recorder.evaluate import build_parser, main
+from recorder.evaluate.cli import build_parser, main
+from recorder.evaluate.metric import evaluate_log, gap_periods, gap_ranges
 from recorder.logfile.log import (
     BEYOND_RUN,
     CONFLICTING,
@@ -26,7 +27,6 @@ from recorder.logfile.log import (
     quarantine_topic,
     read_log,
 )
-from recorder.metric import evaluate_log, gap_periods, gap_ranges
 
 RUN = "faults"
 EFFORT = 0.2  # a short search: the tests compare scores, not their quality

@@ -16,7 +16,7 @@ found by:
 3. restarts at two scales and a polish, within a budget (``search``).
 
 Each candidate transform costs one compiled call for all agents together
-(``recorder.frechet``). ``benchmarks/bench_evaluator.py`` checks the result against a
+(``recorder.evaluate.frechet``). ``benchmarks/bench_evaluator.py`` checks the result against a
 genetic algorithm of the paper's kind.
 """
 
@@ -150,7 +150,7 @@ class Fit:
 
 def agent_distances(traj: np.ndarray, gamma: np.ndarray, transform: Similarity) -> np.ndarray:
     """d_F(traj_i, transform(gamma_i)) for each agent i, (N,)."""
-    from recorder.frechet import checked_batches, frechet_similar  # numba: when scoring
+    from recorder.evaluate.frechet import checked_batches, frechet_similar  # numba: when scoring
 
     traj, gamma = checked_batches(traj, gamma)
     return frechet_similar(traj, gamma, (transform.a, transform.b, transform.x_t, transform.y_t))
@@ -218,7 +218,7 @@ def fit_similarity(
     resampling). ``effort`` scales the search budget (``search``); ``seed`` makes the
     restarts reproducible.
     """
-    from recorder.frechet import checked_batches, mean_similar  # numba: when scoring
+    from recorder.evaluate.frechet import checked_batches, mean_similar  # numba: when scoring
 
     traj, gamma = checked_batches(traj, gamma)
     start = umeyama(traj, gamma)
@@ -264,7 +264,7 @@ def search(
     are always done. How close effort 1 comes to the best value known is measured in
     ``benchmarks/bench_evaluator.py``. Deterministic for a given seed.
     """
-    from recorder.frechet import nelder_mead  # numba: when scoring
+    from recorder.evaluate.frechet import nelder_mead  # numba: when scoring
 
     if not effort > 0:
         raise EvaluationError(f"effort must be > 0, got {effort}")

@@ -12,11 +12,11 @@ with ca(0, 0) = |p_0 - q_0| and the answer ca(n-1, m-1), computed two ways:
 - ``frechet_pruned``: also exact, for curves that follow each other: it computes only
   the cells that an upper bound (a greedy coupling) leaves possible, a band around the
   diagonal. ``frechet_similar``, ``mean_similar`` and ``nelder_mead`` build on it for
-  the transform search of ``recorder.similarity``: all agents' distances for a
+  the transform search of ``recorder.evaluate.similarity``: all agents' distances for a
   candidate similarity transform in one compiled call, and a compiled Nelder-Mead that
   computes each candidate only as far as its comparison needs.
 
-This module checks inputs and calls the kernels of ``recorder.frechet_kernels``.
+This module checks inputs and calls the kernels of ``recorder.evaluate.frechet_kernels``.
 ``benchmarks/bench_evaluator.py`` measures their speed against each other, against
 ``similaritymeasures`` and against a numpy formulation (``benchmarks/antidiagonal.py``).
 """
@@ -27,8 +27,8 @@ import math
 
 import numpy as np
 
-from recorder import frechet_kernels as kernels
 from recorder.errors import CurveError
+from recorder.evaluate import frechet_kernels as kernels
 
 
 def as_curve(points: object, name: str = "curve", dim: int | None = None) -> np.ndarray:

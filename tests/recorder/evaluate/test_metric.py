@@ -11,9 +11,9 @@ from bus import keys
 from bus.messages import Event, Telemetry, WorldState
 from deploy.inproc import run_inproc
 from recorder.errors import EvaluationError
+from recorder.evaluate.metric import complete_periods, evaluate_log, period_curves, refine, run_data
+from recorder.evaluate.similarity import Similarity, agent_distances, fit_similarity, umeyama
 from recorder.logfile.log import LogWriter, read_log
-from recorder.metric import complete_periods, evaluate_log, period_curves, refine, run_data
-from recorder.similarity import Similarity, agent_distances, fit_similarity, umeyama
 
 TRUTH = Similarity(e=150.0, theta=2.5, x_t=-40.0, y_t=75.0)
 
@@ -201,7 +201,7 @@ def test_resampling_both_curves_lifts_the_half_step_floor():
     coarse = agent_distances(*period_curves(gamma, positions, tau[None]), TRUTH)[0]
     # the desired curve alone made finer: the floor stays
     fine_desired = TRUTH.apply(gamma.points(refine(tau[None, :, None], 8)[..., 0]))
-    from recorder.frechet import frechet
+    from recorder.evaluate.frechet import frechet
 
     desired_only = frechet(positions[0], fine_desired[0])
     both = agent_distances(*period_curves(gamma, positions, tau[None], 8), TRUTH)[0]

@@ -1,6 +1,6 @@
 """d(s) is the same number on any x86-64 CPU.
 
-The evaluator's compiled kernels (recorder.frechet_kernels) use no fast-math and no
+The evaluator's compiled kernels (recorder.evaluate.frechet_kernels) use no fast-math and no
 reduction whose order could follow the vector width, and the Python side calls no BLAS,
 LAPACK or numpy vector transcendental (whose kernels differ by CPU): the Umeyama start is
 a closed form with correctly rounded sums, the desired points come from Shape.point. The
@@ -24,18 +24,18 @@ import pytest
 from agents.runconfig import RunConfig
 from agents.shapes import shape_from_spec
 from deploy.inproc import run_inproc
-from recorder import similarity
+from recorder.evaluate import similarity
+from recorder.evaluate.metric import complete_periods, desired_points, period_curves, run_data
 from recorder.logfile.log import read_log
-from recorder.metric import complete_periods, desired_points, period_curves, run_data
 
-ROOT = Path(__file__).resolve().parents[2]
+ROOT = Path(__file__).resolve().parents[3]
 SHAPES = ("fourier1", "fourier3", "square", "star", "heart", "circle")
 
 SCORE = """
 import json, sys
 import numba
 from recorder.logfile.log import read_log
-from recorder.metric import evaluate_log
+from recorder.evaluate.metric import evaluate_log
 out = {"cpu": numba.config.CPU_NAME or "host"}
 for path in sys.argv[1:]:
     for resample in (1, 3):

@@ -7,7 +7,7 @@ import pytest
 from scipy.optimize import minimize
 
 from recorder.errors import CurveError
-from recorder.frechet import (
+from recorder.evaluate.frechet import (
     checked_batches,
     frechet,
     frechet_many,

@@ -2,10 +2,10 @@
 
 Every numba function of the evaluator lives in this one module: numba's on-disk cache
 does not notice when a function it inlines from another module changes, so kernels
-that call each other must be compiled from the same file. ``recorder.frechet`` holds
+that call each other must be compiled from the same file. ``recorder.evaluate.frechet`` holds
 the checked Python entry points; nothing here checks its inputs.
 
-All of them run the recurrence of ``recorder.frechet`` on squared distances and take
+All of them run the recurrence of ``recorder.evaluate.frechet`` on squared distances and take
 one square root at the end (the square root is monotone and correctly rounded, so no
 comparison changes and the result is the same number). Speeds are measured in
 ``benchmarks/bench_evaluator.py``.

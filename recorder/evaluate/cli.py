@@ -36,8 +36,7 @@ from tqdm import tqdm
 
 from bus.stopflag import signal_status
 from recorder.errors import LogError, RecorderError
-from recorder.logfile.log import read_log, real_path
-from recorder.metric import (
+from recorder.evaluate.metric import (
     DEFAULT_EFFORT,
     DEFAULT_SEED,
     MAX_RESAMPLE,
@@ -45,7 +44,8 @@ from recorder.metric import (
     evaluate_log,
     metric_topics,
 )
-from recorder.similarity import BUDGET_CELLS
+from recorder.evaluate.similarity import BUDGET_CELLS
+from recorder.logfile.log import read_log, real_path
 
 EXIT_ERROR = 2
 EXIT_INTERRUPTED = 130
@@ -347,7 +347,7 @@ def _write_one(
     elif option == "--csv":
         write_csv(evaluations, path, args.per_agent)
     else:
-        from recorder.plots import plot_metric, plot_trajectories
+        from recorder.evaluate.plots import plot_metric, plot_trajectories
 
         (plot_metric if option == "--plot" else plot_trajectories)(evaluations, path)
 
@@ -422,7 +422,3 @@ def main(argv: Sequence[str] | None = None) -> int:
         return EXIT_INTERRUPTED
     text = "\n\n".join(format_table(e, args.per_agent) for e in evaluations)
     return 0 if _print_quietly(text) else EXIT_BROKEN_PIPE
-
-
-if __name__ == "__main__":
-    sys.exit(main())

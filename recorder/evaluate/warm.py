@@ -1,10 +1,10 @@
 """Compile the evaluator's kernels into numba's on-disk cache, so that the first evaluation
 does not wait for them.
 
-    python -m recorder.warm
+    python -m recorder.evaluate.warm
 
 numba compiles a kernel on its first call and keeps the machine code in
-``recorder/__pycache__`` (or ``NUMBA_CACHE_DIR``); every later process loads it in a
+``recorder/evaluate/__pycache__`` (or ``NUMBA_CACHE_DIR``); every later process loads it in a
 fraction of a second. The install (``pip install -e .``) runs this once (the build backend
 in ``deploy/build/``), so the first d(s) after it costs what the second does. It calls
 each kernel with the argument types the evaluator passes (C-contiguous float arrays), on
@@ -20,15 +20,15 @@ import numpy as np
 
 
 def compile_kernels() -> None:
-    """Call every kernel that ``recorder.frechet`` and ``recorder.similarity`` use, once."""
-    from recorder.frechet import (
+    """Call every kernel that ``frechet`` and ``similarity`` (of recorder.evaluate) use, once."""
+    from recorder.evaluate.frechet import (
         frechet,
         frechet_many,
         frechet_pruned,
         frechet_similar,
         mean_similar,
     )
-    from recorder.similarity import fit_similarity
+    from recorder.evaluate.similarity import fit_similarity
 
     t = np.linspace(0.0, 1.0, 12)
     gamma = np.stack([np.cos(2 * np.pi * t), np.sin(2 * np.pi * t)], axis=-1)

@@ -24,7 +24,7 @@ from matplotlib.ticker import MaxNLocator
 from agents.runconfig import RunConfig
 from agents.shapes import shape_from_spec
 from bus.links import DIRECTIONS, PARAM_FIELDS, LinkTable
-from recorder.metric import Evaluation, PeriodScore
+from recorder.evaluate.metric import Evaluation, PeriodScore
 
 SNAPSHOT_STEPS = (0, 100, 250, 500, 750)  # and the last step (the paper's figures)
 TRAIL = 30  # positions drawn behind each rover

@@ -3,7 +3,7 @@
 For period s (steps (s-1)P .. sP-1, P = round(1/eta)) and agent i, the trajectory is the
 P positions x_i(k) and the desired trajectory the P points e R(theta) gamma(tau_i(k)) + t;
 d(s) is the minimum, over one similarity transform (e, theta, t) shared by all agents, of
-the mean discrete Fréchet distance between the two (``recorder.similarity`` finds it).
+the mean discrete Fréchet distance between the two (``recorder.evaluate.similarity`` finds it).
 
 Only periods whose P world states are all in the log count: a period with a gap (a
 recorder restart loses its states for up to a second) is not scored, and a note says
@@ -40,9 +40,9 @@ from agents.runconfig import RunConfig
 from agents.shapes import Shape, shape_from_spec
 from bus import keys
 from recorder.errors import EvaluationError, LogError
-from recorder.frechet import checked_batches
+from recorder.evaluate.frechet import checked_batches
+from recorder.evaluate.similarity import DEFAULT_EFFORT, DEFAULT_SEED, Similarity, fit_similarity
 from recorder.logfile.log import WRONG_AGENTS, RunLog, quarantine_topic
-from recorder.similarity import DEFAULT_EFFORT, DEFAULT_SEED, Similarity, fit_similarity
 
 MAX_RESAMPLE = 32  # cells of a table grow with M (the band) to M^2 (the whole table)
 
