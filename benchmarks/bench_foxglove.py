@@ -3,7 +3,7 @@
     python benchmarks/bench_foxglove.py [--quick] [--steps 1000] [--repeat 5]
 
 1. The record messages of a Method 2 run (N = 30 and N = 100, written by ``run_inproc``
-   without viewing channels, read back) are fed to ``recorder.foxglove.ViewBuilder``
+   without viewing channels, read back) are fed to ``recorder.view.foxglove.ViewBuilder``
    (the scene written from pre-encoded pieces) and to ``ReferenceViewBuilder`` (the SDK's
    objects), in turns, in this process: the CPU microseconds per step of each (the best
    of ``--repeat``) and their ratio. Their viewing messages must be the same bytes (exit
@@ -29,8 +29,8 @@ from results import record
 import deploy.inproc
 from agents.runconfig import RunConfig
 from deploy.inproc import run_inproc
-from recorder.foxglove import ReferenceViewBuilder, ViewBuilder
 from recorder.logfile.log import LogReader
+from recorder.view.foxglove import ReferenceViewBuilder, ViewBuilder
 
 BUILDERS = {"ViewBuilder": ViewBuilder, "ReferenceViewBuilder": ReferenceViewBuilder}
 

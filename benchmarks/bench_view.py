@@ -4,7 +4,7 @@
 
 1. The recorder's core (recorder.core.Recorder: the checks, the lockstep step order and
    the MCAP writer, no bus) takes the messages of an N-agent Method 2 run in their bus
-   order, without and with the viewing channels (recorder.foxglove), in turns; the CPU
+   order, without and with the viewing channels (recorder.view.foxglove), in turns; the CPU
    seconds per step (process time, the best of 3) and the log's bytes per step. Also
    the same with each trail at its full 1/eta positions instead of TRAIL_POINTS samples.
 2. A lockstep swarm of N agent processes (world, recorder, agents on Zenoh), without
@@ -40,8 +40,8 @@ from agents.runconfig import RunConfig
 from deploy.inproc import run_inproc
 from deploy.swarm import SwarmOptions, run_swarm
 from recorder.core import Recorder
-from recorder.foxglove import TOPICS, TRAIL_POINTS, ViewBuilder
 from recorder.logfile.log import LogWriter, read_log
+from recorder.view.foxglove import TOPICS, TRAIL_POINTS, ViewBuilder
 
 BAR_SHARE = 0.9
 

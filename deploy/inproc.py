@@ -28,9 +28,9 @@ from agents.runconfig import RunConfig
 from agents.shapes import shape_from_spec
 from bus import keys
 from bus.messages import Event
-from recorder.foxglove import ViewBuilder
 from recorder.logfile.log import LogWriter
-from recorder.view import LiveView, Tap
+from recorder.view.foxglove import ViewBuilder
+from recorder.view.live import LiveView, Tap
 from world.engine import StepEngine
 from world.model import WorldModel
 from world.stats import step_ms
@@ -96,7 +96,7 @@ def run_inproc(
     """Run ``config`` for ``config.steps`` steps and write its log to ``out``.
 
     ``model`` replaces the initial world of ``config`` (e.g. a rotated one). ``viewing``:
-    the log has the Foxglove viewing channels (``recorder.foxglove``), also served on
+    the log has the Foxglove viewing channels (``recorder.view.foxglove``), also served on
     ``live`` if given. ``watch`` is called with each message written (``LogWriter``).
     """
     start = time.perf_counter()

@@ -23,7 +23,7 @@ from bus.signing import SigningError, secret_from_env  # noqa: E402
 from recorder.checks import ALWAYS_RECORDED, RECORDABLE, VIEWING  # noqa: E402
 from recorder.node import RecorderNodeConfig, main  # noqa: E402
 from recorder.resume import cannot_write, previous_path  # noqa: E402
-from recorder.view import add_view_option  # noqa: E402
+from recorder.view.live import add_view_option  # noqa: E402
 
 
 def record_option(parser: argparse.ArgumentParser, text: str | None) -> frozenset[str]:

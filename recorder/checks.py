@@ -29,7 +29,7 @@ from bus.signing import Signer
 DATA_KINDS = ("sensor", "cmd", "telemetry", "state", "run", "event", "pose", "cmd_vel")
 # kept whatever --record says: the positions, the run's configuration and what happened
 ALWAYS_RECORDED = frozenset({"state", "run", "event"})
-VIEWING = "viewing"  # --record's name for the viewing channels (recorder.foxglove), no key kind
+VIEWING = "viewing"  # --record's name for the viewing channels (view.foxglove), no key kind
 RECORDABLE = (*DATA_KINDS, VIEWING)  # what --record may name
 AGENT_EVENT_KINDS = frozenset({"agent-drops", "controller-error"})
 OWN_EVENT_KINDS = frozenset({"recorder-drops", "recorder-segment"})  # never on the bus

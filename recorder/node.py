@@ -33,9 +33,9 @@ from bus.signing import Signer
 from bus.stopflag import StopFlag
 from recorder.checks import ALWAYS_RECORDED, RECORDABLE, VIEWING
 from recorder.core import Recorder
-from recorder.foxglove import ViewBuilder
 from recorder.resume import ResumeError, open_log
-from recorder.view import LiveView, Tap, ViewError
+from recorder.view.foxglove import ViewBuilder
+from recorder.view.live import LiveView, Tap, ViewError
 
 NAME = "recorder"
 # The subscriber's channel holds this many steps of messages (3 N + 4 a step). Full, it

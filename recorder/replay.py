@@ -42,9 +42,9 @@ from bus.stopflag import Stopped, signal_status  # noqa: E402
 from recorder.drain import in_flight  # noqa: E402
 from recorder.drive import drive, parse_drive  # noqa: E402
 from recorder.errors import RecorderError  # noqa: E402
-from recorder.foxglove import ViewBuilder  # noqa: E402
 from recorder.logfile.log import LogMessage, LogReader  # noqa: E402
-from recorder.view import LiveView, Tap, add_view_option  # noqa: E402
+from recorder.view.foxglove import ViewBuilder  # noqa: E402
+from recorder.view.live import LiveView, Tap, add_view_option  # noqa: E402
 
 DEFAULT_LISTEN = "tcp/127.0.0.1:7447"  # the world's default: tools that look for a run look here
 WAIT_POLL = 0.05  # seconds between looks for a matching subscriber

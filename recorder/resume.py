@@ -20,10 +20,10 @@ from bus.errors import MessageError
 from bus.messages import Event, WorldState
 from bus.shell import log
 from recorder.errors import RecorderError
-from recorder.foxglove import TOPICS as VIEW_TOPICS
 from recorder.logfile.log import LogWriter, Views, json_topic
 from recorder.recover import RecoverError, Scan, complete_records
 from recorder.steps import step_ns
+from recorder.view.foxglove import TOPICS as VIEW_TOPICS
 
 NAME = "recorder"
 

@@ -312,7 +312,7 @@ class _Parser(argparse.ArgumentParser):
 
 def build_parser() -> argparse.ArgumentParser:
     parser = _Parser(
-        prog="python -m recorder.info",
+        prog="python -m recorder.logfile.info",
         description="What a run log holds: the file, the run's configuration on one line, "
         "its steps and duration, the messages by channel, the outcome, the agents lost and "
         "the recorder's segments (as mcap info or ros2 bag info).",

@@ -3,7 +3,7 @@
 One channel per key expression (topic = the key, message encoding msgpack,
 payload = the bus message as published), the run configuration as the MCAP
 metadata record ``run`` (key ``config``, a JSON string), and, for viewing in
-Foxglove, the viewing channels of ``recorder.foxglove`` where a writer is given them.
+Foxglove, the viewing channels of ``recorder.view.foxglove`` where a writer is given them.
 
 ``read_log`` streams a file once from the start, so a log whose writer was
 killed before ``finish()`` is read up to its last complete chunk
@@ -35,8 +35,8 @@ from recorder.logfile.mcap_reader import CHANNEL, DAMAGED, MESSAGE, read_records
 from recorder.logfile.mcap_writer import FastWriter
 
 if TYPE_CHECKING:
-    from recorder.foxglove import ViewBuilder, ViewMessage
-    from recorder.view import Tap
+    from recorder.view.foxglove import ViewBuilder, ViewMessage
+    from recorder.view.live import Tap
 
     Views = ViewBuilder | Tap | None
 else:
@@ -72,7 +72,7 @@ class LogWriter:
         watch: Callable[[str, int, bytes], None] | None = None,
     ) -> None:
         """Start the log at ``path``; ``exclusive``: refuse (FileExistsError) a file that exists.
-        ``views`` (a ``recorder.foxglove.ViewBuilder`` or ``recorder.view.Tap``) makes the
+        ``views`` (a ``recorder.view.foxglove.ViewBuilder`` or ``recorder.view.live.Tap``) makes the
         viewing channels from every message written; None: the log has none.
         ``controller_source``: the plug-in's source if the caller has it (default: found
         from the configuration). ``watch`` is called with (topic, log time, payload) of

@@ -173,8 +173,8 @@ def test_a_faulty_plugin_is_reported_its_rover_stops_and_the_summary_names_it(
 
 
 def test_what_a_plugin_reports_shows_in_the_metrics_channel(tmp_path):
-    from recorder.foxglove import METRICS_TOPIC
     from recorder.logfile.log import LogReader
+    from recorder.view.foxglove import METRICS_TOPIC
 
     config = config_of("agents.examples.rotated_pursuit", n=4, steps=30, gain=0.1)
     run_inproc(config, tmp_path / "a.mcap")

@@ -135,7 +135,7 @@ def test_log_layout_follows_the_spec(tmp_path):
         keys.world_state("t"),
         keys.world_run("t"),
         keys.event("t"),
-        "/scene",  # the viewing channels (recorder.foxglove)
+        "/scene",  # the viewing channels (recorder.view.foxglove)
         "/events",
         "/metrics",
     }

@@ -110,7 +110,7 @@ def test_recover_writes_up_to_the_bound_or_refuses(files, tmp_path):
 
 def test_render_shows_a_run_of_1e9_steps_in_its_default_length(files, tmp_path):
     out = tmp_path / "v.gif"
-    args = ["recorder.render", files["step-1e9"], "--out", out, "--fps", "2", "--width", "240"]
+    args = ["recorder.view.render", files["step-1e9"], "--out", out, "--fps", "2", "--width", "240"]
     status, stdout, err = peak([*args, "--no-progress"])
     assert status == 0, err
     assert "(41 frames, steps 0 to 1000000000, 20.5 s)" in stdout, stdout

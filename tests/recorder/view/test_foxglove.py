@@ -1,4 +1,4 @@
-"""The viewing channels (recorder.foxglove): read back with the mcap reader, each channel
+"""The viewing channels (recorder.view.foxglove): read back with the mcap reader, each channel
 decoded with its own schema (protobuf through mcap-protobuf-support, JSON by its schema)."""
 
 from __future__ import annotations
@@ -17,7 +17,9 @@ from bus import keys
 from bus.messages import Event, Telemetry, WorldState, pack
 from deploy.inproc import run_inproc
 from recorder.evaluate.similarity import umeyama
-from recorder.foxglove import (
+from recorder.logfile.log import LogWriter, read_log
+from recorder.resume import open_log
+from recorder.view.foxglove import (
     EVENTS_TOPIC,
     METRICS_SCHEMA,
     METRICS_TOPIC,
@@ -28,8 +30,6 @@ from recorder.foxglove import (
     TRAIL_POINTS,
     ViewBuilder,
 )
-from recorder.logfile.log import LogWriter, read_log
-from recorder.resume import open_log
 
 N, STEPS = 5, 230
 JSON_TYPES = {"integer": int, "number": float}

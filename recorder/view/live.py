@@ -1,4 +1,4 @@
-"""Live viewing: the viewing channels (``recorder.foxglove``) on a Foxglove WebSocket server.
+"""Live viewing: the viewing channels (``recorder.view.foxglove``) on a Foxglove WebSocket server.
 
 ``LiveView(port)`` starts a server (foxglove-sdk's ``start_server``, its own context, so
 that nothing else in the process publishes on it) at ``ws://HOST:PORT``; ``publish``
@@ -23,7 +23,7 @@ import foxglove
 from foxglove.websocket import ChannelView, Client, ServerListener
 
 from recorder.errors import RecorderError
-from recorder.foxglove import SCENE_TOPIC, SCHEMAS, ReferenceViewBuilder, ViewMessage
+from recorder.view.foxglove import SCENE_TOPIC, SCHEMAS, ReferenceViewBuilder, ViewMessage
 
 DEFAULT_PORT = 8765
 DEFAULT_HOST = "127.0.0.1"

@@ -15,7 +15,7 @@ from agents.plugin import create_controller
 from agents.runconfig import RunConfig
 from bus import keys
 from bus.messages import Event, Telemetry, WorldState, pack, unpack
-from recorder.foxglove import (
+from recorder.view.foxglove import (
     METRICS_TOPIC,
     SCENE_TOPIC,
     ReferenceViewBuilder,
@@ -24,7 +24,7 @@ from recorder.foxglove import (
     _pose_field,
     _varint,
 )
-from recorder.view import Tap
+from recorder.view.live import Tap
 from world.engine import StepEngine
 
 STEPS = 205  # periods of 100 steps (eta 0.01): two fits after the initial frame

@@ -1,4 +1,4 @@
-"""deploy/foxglove: the layout names the viewing channels as recorder.foxglove writes
+"""deploy/foxglove: the layout names the viewing channels as recorder.view.foxglove writes
 them, and scene_png.py draws a log's /scene of one step."""
 
 from __future__ import annotations
@@ -11,9 +11,9 @@ import matplotlib.image
 
 from agents.runconfig import RunConfig
 from deploy.inproc import run_inproc
-from recorder.foxglove import EVENTS_TOPIC, FRAME, METRICS_SCHEMA, METRICS_TOPIC, SCENE_TOPIC
+from recorder.view.foxglove import EVENTS_TOPIC, FRAME, METRICS_SCHEMA, METRICS_TOPIC, SCENE_TOPIC
 
-FOXGLOVE = Path(__file__).resolve().parents[2] / "deploy" / "foxglove"
+FOXGLOVE = Path(__file__).resolve().parents[3] / "deploy" / "foxglove"
 
 
 def panels(node) -> list[str]:

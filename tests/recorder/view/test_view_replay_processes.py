@@ -13,8 +13,8 @@ from foxglove_client import check_increasing, free_port, scenes
 
 from agents.runconfig import RunConfig
 from deploy.inproc import run_inproc
-from recorder.foxglove import SCENE_TOPIC
 from recorder.logfile.log import read_log
+from recorder.view.foxglove import SCENE_TOPIC
 
 pytestmark = pytest.mark.processes
 

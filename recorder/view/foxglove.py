@@ -27,7 +27,7 @@ gives: ``ReferenceViewBuilder`` builds them as SDK objects and has the SDK encod
 ``ViewBuilder`` (the one runs use) writes the same bytes from pieces the SDK encoded once
 (tests/recorder/test_foxglove_fast.py holds the two to the same bytes). Either's
 ``topics`` are the topics whose messages can make anything. No I/O here: ``LogWriter``
-writes what this makes, ``recorder.view.LiveView`` serves it.
+writes what this makes, ``recorder.view.live.LiveView`` serves it.
 """
 
 from __future__ import annotations

@@ -16,7 +16,7 @@ import websockets
 from mcap.records import Schema
 from mcap_protobuf.decoder import DecoderFactory
 
-from recorder.foxglove import SCENE_TOPIC
+from recorder.view.foxglove import SCENE_TOPIC
 
 SUBPROTOCOL = "foxglove.sdk.v1"
 MESSAGE_DATA = 0x01  # server binary opcode: subscription id u32, log time u64, payload

@@ -1,4 +1,4 @@
-"""python -m recorder.render on real logs: GIFs and stills, their frames and sizes, the
+"""python -m recorder.view.render on real logs: GIFs and stills, their frames and sizes, the
 blitted frames against full redraws, and its option errors (the MP4 writer, which starts
 ffmpeg, is tested in test_render_mp4_processes.py)."""
 
@@ -17,7 +17,7 @@ from deploy.inproc import run_inproc
 from recorder.evaluate.metric import PeriodScore
 from recorder.evaluate.similarity import Similarity
 from recorder.logfile.log import LogReader, LogWriter
-from recorder.render import (
+from recorder.view.render import (
     DEFAULT_SECONDS,
     HEIGHT_RATIO,
     LOST_COLOUR,

@@ -1,4 +1,4 @@
-"""Live viewing (recorder.view): a real WebSocket client (the ``websockets`` package,
+"""Live viewing (recorder.view.live): a real WebSocket client (the ``websockets`` package,
 subprotocol foxglove.sdk.v1) subscribes to /scene on a run's Foxglove server and decodes
 the SceneUpdate messages with the schema the server advertises."""
 
@@ -15,11 +15,11 @@ from foxglove_client import check_increasing, free_port, scenes
 from agents.runconfig import RunConfig
 from deploy import run_swarm
 from deploy.inproc import run_inproc
-from recorder.foxglove import SCENE_TOPIC
 from recorder.logfile.log import read_log
-from recorder.view import LiveView, ViewError, check_view_port
+from recorder.view.foxglove import SCENE_TOPIC
+from recorder.view.live import LiveView, ViewError, check_view_port
 
-RUN_SWARM = Path(__file__).resolve().parents[2] / "deploy" / "run_swarm.py"
+RUN_SWARM = Path(__file__).resolve().parents[3] / "deploy" / "run_swarm.py"
 
 
 def test_an_in_process_run_serves_its_scenes_live(tmp_path):
