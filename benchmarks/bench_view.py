@@ -2,7 +2,7 @@
 
     python benchmarks/bench_view.py [--steps 1000] [--agents 30] [--pairs 2]
 
-1. The recorder's core (recorder.core.Recorder: the checks, the lockstep step order and
+1. The recorder's core (recorder.record.core.Recorder: the checks, the lockstep step order and
    the MCAP writer, no bus) takes the messages of an N-agent Method 2 run in their bus
    order, without and with the viewing channels (recorder.view.foxglove), in turns; the CPU
    seconds per step (process time, the best of 3) and the log's bytes per step. Also
@@ -39,8 +39,8 @@ from results import record
 from agents.runconfig import RunConfig
 from deploy.inproc import run_inproc
 from deploy.swarm import SwarmOptions, run_swarm
-from recorder.core import Recorder
 from recorder.logfile.log import LogWriter, read_log
+from recorder.record.core import Recorder
 from recorder.view.foxglove import TOPICS, TRAIL_POINTS, ViewBuilder
 
 BAR_SHARE = 0.9

@@ -38,7 +38,7 @@ from agents.runconfig import (
 from agents.shapes import load_shape
 from bus.messages import MAX_AGENTS
 from deploy.runid import MAX_RUN_ID, RunIdError, check_run_id, logs_dir
-from recorder.checks import ALWAYS_RECORDED, RECORDABLE, VIEWING
+from recorder.record.checks import ALWAYS_RECORDED, RECORDABLE, VIEWING
 
 RUNS_DIR = Path("runs")
 MAX_SWARM_AGENTS = 200  # OS processes: about 30 MB and 0.1 ms of CPU a step each
@@ -471,7 +471,7 @@ def restart_kinds(parser: argparse.ArgumentParser, values: list[str]) -> frozens
 
 
 def record_kinds(parser: argparse.ArgumentParser, text: str | None) -> tuple[str, ...] | None:
-    """The recorder's --record kinds (recorder.checks.RECORDABLE), checked here so that a bad
+    """The recorder's --record kinds (recorder.record.checks.RECORDABLE), checked here so that a bad
     one stops the run before anything starts."""
     if text is None:
         return None

@@ -44,7 +44,7 @@ from deploy.report import report_inproc, report_swarm, say  # noqa: E402
 from deploy.runid import RunIdError, default_run_id, reserve, reserve_default  # noqa: E402
 from deploy.secure import add_profile_options, check_secure_dir  # noqa: E402
 from deploy.swarm import SwarmOptions, run_swarm  # noqa: E402
-from recorder.resume import cannot_write  # noqa: E402
+from recorder.record.resume import cannot_write  # noqa: E402
 from recorder.view.live import LiveView, ViewError, add_view_option, check_view_port  # noqa: E402
 
 

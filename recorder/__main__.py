@@ -20,9 +20,9 @@ from bus.cli import add_bus_options, bus_config  # noqa: E402
 from bus.keys import KINDS  # noqa: E402
 from bus.shell import log, run_node  # noqa: E402
 from bus.signing import SigningError, secret_from_env  # noqa: E402
-from recorder.checks import ALWAYS_RECORDED, RECORDABLE, VIEWING  # noqa: E402
-from recorder.node import RecorderNodeConfig, main  # noqa: E402
-from recorder.resume import cannot_write, previous_path  # noqa: E402
+from recorder.record.checks import ALWAYS_RECORDED, RECORDABLE, VIEWING  # noqa: E402
+from recorder.record.node import RecorderNodeConfig, main  # noqa: E402
+from recorder.record.resume import cannot_write, previous_path  # noqa: E402
 from recorder.view.live import add_view_option  # noqa: E402
 
 

@@ -14,7 +14,7 @@ from conftest import StateWatch, launcher_exited, left_behind, logs_dir, wait_fo
 
 from bus.session import free_tcp_port
 from recorder.logfile.log import read_log
-from recorder.recover import recover
+from recorder.record.recover import recover
 
 pytestmark = pytest.mark.processes
 

@@ -12,7 +12,7 @@ from recorder.errors import LogError
 from recorder.evaluate.metric import ONE_POINT, evaluate_log
 from recorder.logfile.log import CONFLICTING, read_log
 from recorder.logfile.mcap_reader import RECORD_LIMIT, read_records, reference_records
-from recorder.recover import recover
+from recorder.record.recover import recover
 
 EFFORT = 0.2
 

@@ -8,7 +8,7 @@ from agents.runconfig import RunConfig
 from deploy.inproc import run_inproc
 from recorder.errors import LogError
 from recorder.logfile.log import read_log
-from recorder.recover import main as recover_main
+from recorder.record.recover import main as recover_main
 
 
 @pytest.fixture(scope="module")

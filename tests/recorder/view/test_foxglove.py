@@ -18,7 +18,7 @@ from bus.messages import Event, Telemetry, WorldState, pack
 from deploy.inproc import run_inproc
 from recorder.evaluate.similarity import umeyama
 from recorder.logfile.log import LogWriter, read_log
-from recorder.resume import open_log
+from recorder.record.resume import open_log
 from recorder.view.foxglove import (
     EVENTS_TOPIC,
     METRICS_SCHEMA,

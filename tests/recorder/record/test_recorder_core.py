@@ -1,4 +1,4 @@
-"""The recorder's core (recorder.core.Recorder) on a real LogWriter, without a bus.
+"""The recorder's core (recorder.record.core.Recorder) on a real LogWriter, without a bus.
 
 Messages from different publishers reach the recorder in an order that varies from
 run to run; these tests feed one run's messages in different orders and check that
@@ -21,11 +21,11 @@ from bus.errors import MessageError
 from bus.messages import Command, Event, Sensor, Telemetry, WorldState, pack, unpack
 from bus.signing import Signer, new_secret
 from recorder.__main__ import parse, record_option
-from recorder.checks import QUARANTINE_BURST, QUARANTINE_RATE, VIEWING
-from recorder.core import Recorder
 from recorder.logfile.log import LogWriter, quarantine_topic, read_log
-from recorder.resume import ResumeError, open_log, previous_path
-from recorder.steps import step_ns
+from recorder.record.checks import QUARANTINE_BURST, QUARANTINE_RATE, VIEWING
+from recorder.record.core import Recorder
+from recorder.record.resume import ResumeError, open_log, previous_path
+from recorder.record.steps import step_ns
 
 RUN = "core"
 N = 3

@@ -19,7 +19,7 @@ from bus import keys
 from bus.links import LinkTable
 from bus.messages import Command, Event, Sensor, WorldState
 from recorder.logfile.log import read_log
-from recorder.steps import step_ns
+from recorder.record.steps import step_ns
 
 pytestmark = pytest.mark.processes
 

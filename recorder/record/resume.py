@@ -21,8 +21,8 @@ from bus.messages import Event, WorldState
 from bus.shell import log
 from recorder.errors import RecorderError
 from recorder.logfile.log import LogWriter, Views, json_topic
-from recorder.recover import RecoverError, Scan, complete_records
-from recorder.steps import step_ns
+from recorder.record.recover import RecoverError, Scan, complete_records
+from recorder.record.steps import step_ns
 from recorder.view.foxglove import TOPICS as VIEW_TOPICS
 
 NAME = "recorder"
@@ -37,7 +37,7 @@ def cannot_write(out: Path, exc: OSError) -> str:
     full = " (disk full)" if exc.errno == errno.ENOSPC else ""
     return (
         f"cannot write {exc.filename or out}: {exc.strerror or exc}{full}; what reached the "
-        f"disk is kept: python -m recorder.recover {out}"
+        f"disk is kept: python -m recorder.record.recover {out}"
     )
 
 

@@ -1,4 +1,4 @@
-"""python -m recorder.recover: a log whose recorder was killed, made a complete MCAP file."""
+"""python -m recorder.record.recover: a log whose recorder was killed, made a complete MCAP file."""
 
 import hashlib
 import signal
@@ -15,7 +15,7 @@ from agents.runconfig import RunConfig
 from bus import keys
 from recorder.evaluate.cli import main as evaluate_main
 from recorder.logfile.log import LogWriter, read_log
-from recorder.recover import default_out, main
+from recorder.record.recover import default_out, main
 
 pytestmark = pytest.mark.processes
 
@@ -105,7 +105,9 @@ def test_not_an_mcap_file_is_one_line_and_exit_2(tmp_path):
     empty.write_bytes(b"")
     for path in (junk, empty, tmp_path / "missing.mcap", tmp_path):
         result = subprocess.run(
-            [sys.executable, "-m", "recorder.recover", str(path)], capture_output=True, text=True
+            [sys.executable, "-m", "recorder.record.recover", str(path)],
+            capture_output=True,
+            text=True,
         )
         assert result.returncode == 2, result
         assert len(result.stderr.strip().splitlines()) == 1 and "Traceback" not in result.stderr

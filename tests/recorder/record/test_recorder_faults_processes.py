@@ -20,9 +20,9 @@ from bus.messages import Event, WorldState, pack
 from bus.session import guest_config
 from bus.shell import open_when_ready
 from bus.signing import new_secret
-from recorder.checks import QUARANTINE_BURST, QUARANTINE_RATE
 from recorder.errors import LogError
 from recorder.logfile.log import quarantine_topic, read_log
+from recorder.record.checks import QUARANTINE_BURST, QUARANTINE_RATE
 
 pytestmark = pytest.mark.processes
 

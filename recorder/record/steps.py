@@ -18,7 +18,7 @@ import collections
 from collections.abc import Callable
 from dataclasses import dataclass
 
-from recorder.checks import AGENT_EVENT_KINDS, Checked
+from recorder.record.checks import AGENT_EVENT_KINDS, Checked
 
 # canonical order of a lockstep step's messages
 _RUN, _EARLY_EVENT, _STATE, _AGENT, _WORLD_EVENT, _AGENT_EVENT, _QUARANTINE = range(7)

@@ -2,7 +2,7 @@
 
 Every accepted message, and every quarantine record, reaches the log through
 ``Recorder.log_message``. In ``lockstep`` a message is logged at the emulated time of
-the step in which it was published (recorder.steps); in ``realtime`` at its wall-clock
+the step in which it was published (recorder.record.steps); in ``realtime`` at its wall-clock
 arrival time, and the log is flushed every ``flush_interval``.
 """
 
@@ -18,7 +18,8 @@ from agents.runconfig import RunConfig
 from bus import keys
 from bus.messages import Event
 from bus.signing import Signer
-from recorder.checks import (
+from recorder.logfile.log import LogWriter, quarantine_topic
+from recorder.record.checks import (
     ALWAYS_RECORDED,
     DATA_KINDS,
     QUARANTINE_BURST,
@@ -29,8 +30,7 @@ from recorder.checks import (
     TokenBucket,
     quarantine_record,
 )
-from recorder.logfile.log import LogWriter, quarantine_topic
-from recorder.steps import StepOrder, step_ns
+from recorder.record.steps import StepOrder, step_ns
 
 UNSIGNED_WARNING = 10  # world states failing the signature check before any passed: say so
 

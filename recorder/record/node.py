@@ -2,10 +2,10 @@
 
 It subscribes to ``swarm/<run>/**``, holds the recorder's liveliness token (the
 world waits for it), and watches the world's. Every message is checked
-(recorder.checks: a bad one is counted and kept out of the run's channels, on the
-quarantine channel) and logged by the core (recorder.core: lockstep steps in their
-canonical order at ``k * dt``, recorder.steps; realtime at arrival). A restart
-continues the old log (recorder.resume).
+(recorder.record.checks: a bad one is counted and kept out of the run's channels, on the
+quarantine channel) and logged by the core (recorder.record.core: lockstep steps in their
+canonical order at ``k * dt``, recorder.record.steps; realtime at arrival). A restart
+continues the old log (recorder.record.resume).
 
 It finishes its log at once when the world's token goes away, after a trusted
 ``run-end`` (signed by the world; without a secret: sent while the world's
@@ -31,9 +31,9 @@ from bus.session import BusConfig, SessionError, node_zid
 from bus.shell import log, open_when_ready
 from bus.signing import Signer
 from bus.stopflag import StopFlag
-from recorder.checks import ALWAYS_RECORDED, RECORDABLE, VIEWING
-from recorder.core import Recorder
-from recorder.resume import ResumeError, open_log
+from recorder.record.checks import ALWAYS_RECORDED, RECORDABLE, VIEWING
+from recorder.record.core import Recorder
+from recorder.record.resume import ResumeError, open_log
 from recorder.view.foxglove import ViewBuilder
 from recorder.view.live import LiveView, Tap, ViewError
 
