@@ -1,7 +1,7 @@
 """Which readings an agent answers: the step window of the agent node.
 
 One implementation, used by the node (``agents.node.AgentLoop``) and by whoever must
-know what the node will do with a reading (``recorder.drive`` feeding a node a recorded
+know what the node will do with a reading (``recorder.replay.drive`` feeding a node a recorded
 stream).
 """
 

@@ -28,7 +28,7 @@ from bus.session import BusConfig, free_tcp_port
 from bus.shell import open_when_ready
 from deploy.inproc import run_inproc
 from recorder.logfile.log import LogReader
-from recorder.replay import Selection, select
+from recorder.replay.play import Selection, select
 
 HANDLERS = {
     "direct": "bus.callbacks.direct, on Zenoh's thread",

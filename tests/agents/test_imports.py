@@ -104,10 +104,12 @@ def test_the_agent_process_loads_no_higher_package_and_no_numpy():
 
 @pytest.mark.processes
 def test_python_m_recorder_replay_loads_replay_once():
-    """As __main__ only: no module it imports imports recorder.replay back."""
+    """Its __main__ is a thin entry that nothing imports back: the command's code is
+    loaded once, as the modules recorder.replay.play and recorder.replay.drive."""
     timing = subprocess.run(
         [sys.executable, "-X", "importtime", "-m", "recorder.replay", "--help"],
         capture_output=True, text=True, check=True, cwd=ROOT,
     ).stderr  # fmt: skip
     loaded = {line.rsplit("|", 1)[-1].strip() for line in timing.splitlines()}
-    assert "recorder.drive" in loaded and "recorder.replay" not in loaded
+    assert {"recorder.replay.play", "recorder.replay.drive"} <= loaded
+    assert "recorder.replay.__main__" not in loaded

@@ -17,12 +17,12 @@ from bus import keys
 from bus.links import LinkTable
 from bus.messages import Command, Sensor, Telemetry
 from deploy.inproc import run_inproc
-from recorder.drive import REPLAYED, distances, parse_set, recorded_controller
 from recorder.logfile.log import LogReader, read_log
+from recorder.replay.drive import REPLAYED, distances, parse_set, recorded_controller
 
 pytestmark = pytest.mark.processes
 
-ROOT = Path(__file__).resolve().parents[2]
+ROOT = Path(__file__).resolve().parents[3]
 
 
 def make_log(tmp: Path, name: str, **fields) -> Path:

@@ -20,7 +20,7 @@ from bus.session import BusConfig, free_tcp_port
 from bus.shell import open_when_ready
 from deploy.inproc import run_inproc
 from recorder.logfile.log import LogReader, quarantine_topic
-from recorder.replay import Selection, is_record, message_step, select
+from recorder.replay.play import Selection, is_record, message_step, select
 
 pytestmark = pytest.mark.processes
 

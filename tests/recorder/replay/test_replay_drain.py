@@ -1,4 +1,4 @@
-"""recorder.drain: the bytes a process's TCP peers have not read, from Linux's tables."""
+"""recorder.replay.drain: the bytes a process's TCP peers have not read, from Linux's tables."""
 
 from __future__ import annotations
 
@@ -7,7 +7,7 @@ import socket
 import time
 from pathlib import Path
 
-from recorder.drain import ESTABLISHED, Row, in_flight, parse_table, pending, socket_inodes
+from recorder.replay.drain import ESTABLISHED, Row, in_flight, parse_table, pending, socket_inodes
 
 TABLE = """\
   sl  local_address rem_address   st tx_queue rx_queue tr tm->when retrnsmt   uid  timeout inode

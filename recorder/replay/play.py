@@ -12,39 +12,34 @@ the messages and loses none.
         [--loop] [--no-wait] [--listen ENDPOINT | --connect ENDPOINT]
 
 With ``--drive-agent I --out CF.mcap`` it feeds agent I's recorded readings to a new agent
-node instead (``recorder.drive``). Exit status: 0 done, 1 a bus or log error, 2 bad
+node instead (``recorder.replay.drive``). Exit status: 0 done, 1 a bus or log error, 2 bad
 options, 130/143 stopped by SIGINT/SIGTERM.
 """
 
-from bus.stopflag import StopFlag
+import argparse
+import contextlib
+import fnmatch
+import sys
+import time
+from collections.abc import Iterable, Sequence
+from dataclasses import dataclass
 
-if __name__ == "__main__":
-    StopFlag.install()  # first: a Ctrl-C during the imports below is a clean stop
+import msgpack
+import zenoh
+from tqdm import tqdm
 
-import argparse  # noqa: E402
-import contextlib  # noqa: E402
-import fnmatch  # noqa: E402
-import sys  # noqa: E402
-import time  # noqa: E402
-from collections.abc import Iterable, Sequence  # noqa: E402
-from dataclasses import dataclass  # noqa: E402
-
-import msgpack  # noqa: E402
-import zenoh  # noqa: E402
-from tqdm import tqdm  # noqa: E402
-
-from bus import keys  # noqa: E402
-from bus.cli import OneLineErrors, add_bus_options, bus_config  # noqa: E402
-from bus.errors import BusError  # noqa: E402
-from bus.session import BusConfig, describe  # noqa: E402
-from bus.shell import log, open_bus, reliable_publisher  # noqa: E402
-from bus.stopflag import Stopped, signal_status  # noqa: E402
-from recorder.drain import in_flight  # noqa: E402
-from recorder.drive import drive, parse_drive  # noqa: E402
-from recorder.errors import RecorderError  # noqa: E402
-from recorder.logfile.log import LogMessage, LogReader  # noqa: E402
-from recorder.view.foxglove import ViewBuilder  # noqa: E402
-from recorder.view.live import LiveView, Tap, add_view_option  # noqa: E402
+from bus import keys
+from bus.cli import OneLineErrors, add_bus_options, bus_config
+from bus.errors import BusError
+from bus.session import BusConfig, describe
+from bus.shell import log, open_bus, reliable_publisher
+from bus.stopflag import StopFlag, Stopped, signal_status
+from recorder.errors import RecorderError
+from recorder.logfile.log import LogMessage, LogReader
+from recorder.replay.drain import in_flight
+from recorder.replay.drive import drive, parse_drive
+from recorder.view.foxglove import ViewBuilder
+from recorder.view.live import LiveView, Tap, add_view_option
 
 DEFAULT_LISTEN = "tcp/127.0.0.1:7447"  # the world's default: tools that look for a run look here
 WAIT_POLL = 0.05  # seconds between looks for a matching subscriber
@@ -422,7 +417,3 @@ def main(argv: list[str] | None = None) -> int:
     except (BusError, RecorderError) as exc:
         log(NAME, str(exc))
         return 1
-
-
-if __name__ == "__main__":
-    sys.exit(main())
