@@ -40,7 +40,7 @@ def build_editable(wheel_directory, config_settings=None, metadata_directory=Non
     )
     if done.returncode != 0:
         print(
-            "recorder.warm failed (the evaluator compiles on first use instead): "
+            "recorder.evaluate.warm failed (the evaluator compiles on first use instead): "
             + done.stderr.strip()[-2000:],
             file=sys.stderr,
         )

@@ -199,7 +199,7 @@ def desired_points(shape: Shape, phases: np.ndarray) -> np.ndarray:
     """gamma(phases), phases.shape + (2,), point by point with ``Shape.point`` (the world's
     and the agents' own arithmetic): ``Shape.points`` goes through numpy's vector sin and
     cos and BLAS, whose kernels round differently on different CPUs, and d(s) must be the
-    same on any of them (``tests/recorder/test_portable.py``)."""
+    same on any of them (``tests/recorder/evaluate/test_portable.py``)."""
     flat = [shape.point(t) for t in phases.ravel().tolist()]
     return np.array(flat, dtype=float).reshape(phases.shape + (2,))
 

@@ -99,7 +99,7 @@ def umeyama(x: np.ndarray, g: np.ndarray) -> Similarity:
     sum or difference of S's singular values by the sign of det S). Every sum is
     correctly rounded and there is no BLAS or LAPACK call (whose kernels differ by CPU),
     so the start of the search, and with it d(s), is the same on any CPU
-    (``tests/recorder/test_portable.py``); ``umeyama_svd`` is the textbook form.
+    (``tests/recorder/evaluate/test_portable.py``); ``umeyama_svd`` is the textbook form.
     """
     x = np.asarray(x, dtype=float).reshape(-1, 2)
     g = np.asarray(g, dtype=float).reshape(-1, 2)

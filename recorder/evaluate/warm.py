@@ -49,7 +49,7 @@ def main() -> int:
     start = time.perf_counter()
     compile_kernels()
     print(
-        f"recorder.warm: the evaluator's kernels are compiled and cached "
+        f"recorder.evaluate.warm: the evaluator's kernels are compiled and cached "
         f"({time.perf_counter() - start:.1f} s)"
     )
     return 0

@@ -25,7 +25,7 @@ time, msgpack payload) and returns the viewing messages they make, each a
 Protobuf messages are the foxglove-sdk's own types with the schemas its ``get_schema()``
 gives: ``ReferenceViewBuilder`` builds them as SDK objects and has the SDK encode them;
 ``ViewBuilder`` (the one runs use) writes the same bytes from pieces the SDK encoded once
-(tests/recorder/test_foxglove_fast.py holds the two to the same bytes). Either's
+(tests/recorder/view/test_foxglove_fast.py holds the two to the same bytes). Either's
 ``topics`` are the topics whose messages can make anything. No I/O here: ``LogWriter``
 writes what this makes, ``recorder.view.live.LiveView`` serves it.
 """
@@ -178,7 +178,7 @@ class ReferenceViewBuilder:
 
     The straightforward builder: each scene made of the SDK's message objects and encoded
     by it. ``ViewBuilder`` makes the same bytes faster; this one is what it is tested
-    against (tests/recorder/test_foxglove_fast.py)."""
+    against (tests/recorder/view/test_foxglove_fast.py)."""
 
     def __init__(self, config: RunConfig, *, trail_points: int = TRAIL_POINTS) -> None:
         if trail_points < 1:

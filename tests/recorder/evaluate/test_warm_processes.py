@@ -1,4 +1,4 @@
-"""recorder.warm (run by the editable install) compiles every specialisation of the kernels
+"""recorder.evaluate.warm (run by the editable install) compiles every specialisation of the kernels
 that the evaluator calls: after it, scoring a log compiles nothing."""
 
 from __future__ import annotations

@@ -1,4 +1,4 @@
-"""recorder.mcap_reader against its reference (mcap's StreamReader): whole files of the
+"""recorder.logfile.mcap_reader against its reference (mcap's StreamReader): whole files of the
 project and of mcap's own Writer, the same files cut at many offsets, bytes flipped,
 and crafted bad records; the same records and the same error (type and text) each time."""
 

@@ -1,4 +1,4 @@
-"""recorder.foxglove.ViewBuilder (the scene written from pre-encoded pieces) against
+"""recorder.view.foxglove.ViewBuilder (the scene written from pre-encoded pieces) against
 ReferenceViewBuilder (the SDK's objects, encoded by the SDK): byte-identical viewing
 messages on real runs (Methods 1 and 2, lost rovers, real rovers, unicycles with their
 headings, periods whose fit changes) and on the awkward values (zero coordinates and
