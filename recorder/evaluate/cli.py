@@ -20,7 +20,6 @@ from __future__ import annotations
 import argparse
 import contextlib
 import csv
-import io
 import json
 import math
 import os
@@ -34,6 +33,7 @@ from pathlib import Path
 
 from tqdm import tqdm
 
+from bus.cli import OneLineErrors, print_quietly
 from bus.stopflag import signal_status
 from recorder.errors import LogError, RecorderError
 from recorder.evaluate.metric import (
@@ -58,16 +58,10 @@ class OutputError(RecorderError):
     """An output path that cannot be written."""
 
 
-class _Parser(argparse.ArgumentParser):
-    """argparse with a one-line error (no usage block), exit status 2."""
-
-    def error(self, message: str) -> None:  # type: ignore[override]
-        self.exit(EXIT_ERROR, f"evaluate: error: {message} (see --help)\n")
-
-
 def build_parser() -> argparse.ArgumentParser:
-    parser = _Parser(
+    parser = OneLineErrors(
         prog="python -m recorder.evaluate",
+        name="evaluate",
         description="Score run logs with d(s): per period of 1/eta steps, the mean discrete "
         "Fréchet distance between each rover's trajectory and its desired points, minimised "
         "over one similarity transform (e, theta, x_t, y_t). d, x_t and y_t are in the "
@@ -391,22 +385,6 @@ def evaluate_path(path: Path, args: argparse.Namespace) -> Evaluation:
             bar.close()
 
 
-def _print_quietly(text: str) -> bool:
-    """Print ``text``; False if the reader of stdout went away (a closed pipe)."""
-    try:
-        print(text)
-        sys.stdout.flush()
-    except BrokenPipeError:
-        # stdout's buffer would be flushed again at exit, and raise again: point it at
-        # /dev/null so that the interpreter ends quietly
-        devnull = os.open(os.devnull, os.O_WRONLY)
-        with contextlib.suppress(OSError, ValueError, io.UnsupportedOperation):
-            os.dup2(devnull, sys.stdout.fileno())
-        os.close(devnull)
-        return False
-    return True
-
-
 def main(argv: Sequence[str] | None = None) -> int:
     """The command line; returns the exit status."""
     args = build_parser().parse_args(argv)
@@ -421,4 +399,4 @@ def main(argv: Sequence[str] | None = None) -> int:
         print("evaluate: interrupted; nothing written", file=sys.stderr)
         return EXIT_INTERRUPTED
     text = "\n\n".join(format_table(e, args.per_agent) for e in evaluations)
-    return 0 if _print_quietly(text) else EXIT_BROKEN_PIPE
+    return 0 if print_quietly(text) else EXIT_BROKEN_PIPE

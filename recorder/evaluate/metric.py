@@ -42,7 +42,7 @@ from bus import keys
 from recorder.errors import EvaluationError, LogError
 from recorder.evaluate.frechet import checked_batches
 from recorder.evaluate.similarity import DEFAULT_EFFORT, DEFAULT_SEED, Similarity, fit_similarity
-from recorder.logfile.log import WRONG_AGENTS, RunLog, quarantine_topic
+from recorder.logfile.log import WRONG_AGENTS, RunLog, quarantine_topic, run_label
 
 MAX_RESAMPLE = 32  # cells of a table grow with M (the band) to M^2 (the whole table)
 
@@ -65,7 +65,6 @@ __all__ = [
     "period_curves",
     "refine",
     "run_data",
-    "run_label",
     "score_period",
     "unwrap_phase",
 ]
@@ -317,22 +316,6 @@ class RunData:
     def gaps(self) -> list[tuple[int, int, int]]:
         """(first period, last period, states missing) of each gap in the log."""
         return gap_ranges(self.ks, self.config.period)
-
-
-def run_label(config: RunConfig) -> str:
-    """A short label of a run's configuration, for tables and legends."""
-    shape = config.shape.get("name", config.shape.get("kind", "shape"))
-    plugin = config.controller
-    if plugin is not None:  # a plug-in: its file (or module) and parameters
-        name = plugin["ref"].rpartition("/")[2]
-        params = "".join(f" {k}={v:g}" if isinstance(v, float) else f" {k}={v}"
-                         for k, v in plugin["params"].items())  # fmt: skip
-        text = f"{name}{params}, N={config.n_agents}, {shape}"
-    else:
-        text = f"method {config.method}, N={config.n_agents}, {shape}"
-        if config.method == 2:
-            text += f", {config.beta}"
-    return text + f", alpha={config.alpha:g}, seed={config.seed}"
 
 
 def ending_notes(log: RunLog) -> tuple[str, ...]:

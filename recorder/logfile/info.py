@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import signal
 import sys
 from collections import Counter
 from collections.abc import Iterable, Sequence
@@ -32,15 +33,16 @@ from mcap.summary import Summary
 
 from agents.runconfig import RunConfig
 from bus import keys
+from bus.cli import OneLineErrors, print_quietly
 from bus.errors import BusError
 from bus.messages import Event, WorldState
+from bus.stopflag import signal_status
 from recorder.errors import RecorderError
-from recorder.evaluate.cli import EXIT_BROKEN_PIPE, _print_quietly
-from recorder.evaluate.metric import run_label
-from recorder.logfile.log import LogMessage, LogReader, check_input
+from recorder.logfile.log import LogMessage, LogReader, check_input, run_label
 from recorder.logfile.mcap_reader import DAMAGED, MESSAGE, RECORD_LIMIT, chunk_at
 
 EXIT_ERROR = 2
+EXIT_BROKEN_PIPE = signal_status(signal.SIGPIPE)
 LOST_KINDS = ("agent-lost", "agent-timeout", "robot-lost")  # events that lose an agent
 
 
@@ -305,14 +307,10 @@ def format_info(info: LogInfo) -> str:
     return "\n".join(lines)
 
 
-class _Parser(argparse.ArgumentParser):
-    def error(self, message: str) -> None:  # type: ignore[override]
-        self.exit(EXIT_ERROR, f"info: error: {message} (see --help)\n")
-
-
 def build_parser() -> argparse.ArgumentParser:
-    parser = _Parser(
+    parser = OneLineErrors(
         prog="python -m recorder.logfile.info",
+        name="info",
         description="What a run log holds: the file, the run's configuration on one line, "
         "its steps and duration, the messages by channel, the outcome, the agents lost and "
         "the recorder's segments (as mcap info or ros2 bag info).",
@@ -336,7 +334,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         text = json.dumps([i.to_dict() for i in infos], indent=1)
     else:
         text = "\n\n".join(format_info(i) for i in infos)
-    return 0 if _print_quietly(text) else EXIT_BROKEN_PIPE
+    return 0 if print_quietly(text) else EXIT_BROKEN_PIPE
 
 
 if __name__ == "__main__":

@@ -58,6 +58,22 @@ def quarantine_topic(run: str) -> str:
     return f"{keys.PREFIX}/{keys.check_run(run)}/quarantine"
 
 
+def run_label(config: RunConfig) -> str:
+    """A short label of a run's configuration, for tables and legends."""
+    shape = config.shape.get("name", config.shape.get("kind", "shape"))
+    plugin = config.controller
+    if plugin is not None:  # a plug-in: its file (or module) and parameters
+        name = plugin["ref"].rpartition("/")[2]
+        params = "".join(f" {k}={v:g}" if isinstance(v, float) else f" {k}={v}"
+                         for k, v in plugin["params"].items())  # fmt: skip
+        text = f"{name}{params}, N={config.n_agents}, {shape}"
+    else:
+        text = f"method {config.method}, N={config.n_agents}, {shape}"
+        if config.method == 2:
+            text += f", {config.beta}"
+    return text + f", alpha={config.alpha:g}, seed={config.seed}"
+
+
 class LogWriter:
     """Writes one run's MCAP log; use as a context manager (``finish`` on exit)."""
 

@@ -57,10 +57,11 @@ from tqdm import tqdm
 from agents.errors import ShapeError
 from agents.runconfig import RunConfig
 from agents.shapes import shape_from_spec
+from bus.cli import OneLineErrors
 from recorder.errors import EvaluationError, RecorderError
-from recorder.evaluate.metric import PeriodScore, evaluate_log, metric_topics, run_data, run_label
+from recorder.evaluate.metric import PeriodScore, evaluate_log, metric_topics, run_data
 from recorder.evaluate.plots import SHAPE_SAMPLES, agent_colours, agent_ticks
-from recorder.logfile.log import LogReader, check_input, read_log, real_path
+from recorder.logfile.log import LogReader, check_input, read_log, real_path, run_label
 
 EXIT_ERROR = 2
 EXIT_INTERRUPTED = 130
@@ -488,13 +489,6 @@ def render_still(
 # ---------------------------------------------------------------- the command line
 
 
-class _Parser(argparse.ArgumentParser):
-    """argparse with a one-line error (no usage block), exit status 2."""
-
-    def error(self, message: str) -> None:  # type: ignore[override]
-        self.exit(EXIT_ERROR, f"render: error: {message} (see --help)\n")
-
-
 def _number(minimum: float, maximum: float, integer: bool = False) -> Callable[[str], float]:
     def parse(text: str) -> float:
         try:
@@ -510,8 +504,9 @@ def _number(minimum: float, maximum: float, integer: bool = False) -> Callable[[
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = _Parser(
+    parser = OneLineErrors(
         prog="python -m recorder.view.render",
+        name="render",
         description="Animate a run log (MP4 or GIF), or draw one step of it (PNG, PDF, SVG): "
         "the desired shape under the evaluator's fit, each rover with its trail and its link "
         "to its predecessor, the step and the period's d(s).",
