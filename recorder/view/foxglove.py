@@ -25,9 +25,11 @@ time, msgpack payload) and returns the viewing messages they make, each a
 Protobuf messages are the foxglove-sdk's own types with the schemas its ``get_schema()``
 gives: ``ReferenceViewBuilder`` builds them as SDK objects and has the SDK encode them;
 ``ViewBuilder`` (the one runs use) writes the same bytes from pieces the SDK encoded once
-(tests/recorder/view/test_foxglove_fast.py holds the two to the same bytes). Either's
-``topics`` are the topics whose messages can make anything. No I/O here: ``LogWriter``
-writes what this makes, ``recorder.view.live.LiveView`` serves it.
+(tests/recorder/view/test_foxglove_fast.py holds the two to the same bytes). What both
+share, all but the scene's encoding, is their base ``BaseViewBuilder``. Either's
+``topics`` are the topics whose messages can make anything; a message that does not
+decode makes nothing and is counted in ``rejected``. No I/O here: ``LogWriter`` writes
+what this makes, ``recorder.view.live.LiveView`` serves it.
 """
 
 from __future__ import annotations
@@ -35,9 +37,10 @@ from __future__ import annotations
 import json
 import math
 import struct
+from abc import ABC, abstractmethod
+from collections import Counter
 from dataclasses import dataclass
 
-import msgpack
 import numpy as np
 from foxglove.messages import (
     ArrowPrimitive,
@@ -59,7 +62,7 @@ from foxglove.messages import (
 from agents.runconfig import RunConfig
 from agents.shapes import shape_from_spec
 from bus import keys
-from bus.errors import MessageError
+from bus.errors import MessageError, short_repr
 from bus.messages import Event, unpack
 from recorder.errors import EvaluationError
 from recorder.evaluate.similarity import Similarity, umeyama
@@ -173,12 +176,39 @@ def _finite_float(value: object) -> float | None:
     return None
 
 
-class ReferenceViewBuilder:
+def _state_fields(data: dict, n: int) -> tuple[int, np.ndarray, np.ndarray]:
+    """A state's step, positions (n, 2) and alive flags (n,), which the scene is made of;
+    MessageError (its reason counts it) where they are not well-formed or not n rovers'
+    (another run's). The recorder has checked its states already: only what the scene
+    uses is looked at."""
+    k, pos, alive = data.get("k"), data.get("pos"), data.get("alive")
+    if type(k) is not int:
+        raise MessageError("wrong-type", f"'k' must be an integer, got {short_repr(k)}")
+    if not (isinstance(pos, list) and len(pos) == n and isinstance(alive, list)
+            and len(alive) == n):  # fmt: skip
+        raise MessageError("out-of-range", f"'pos' and 'alive' must be lists of {n} entries")
+    try:
+        xy, flags = np.array(pos), np.array(alive)
+    except ValueError:  # lists of different lengths ("an inhomogeneous shape")
+        raise MessageError("wrong-type", "'pos' or 'alive' is ragged") from None
+    if xy.shape != (n, 2) or xy.dtype.kind not in "iuf":  # not strings, None or maps
+        raise MessageError("wrong-type", "'pos' must be a list of [x, y] numbers")
+    if flags.dtype.kind != "b":
+        raise MessageError("wrong-type", "'alive' must be a list of booleans")
+    xy = xy.astype(float, copy=False)
+    if not np.isfinite(xy).all():
+        raise MessageError("non-finite", "'pos' holds a NaN or an infinity")
+    return k, xy, flags
+
+
+class BaseViewBuilder(ABC):
     """The viewing messages of one run; feed it every logged message with ``take``.
 
-    The straightforward builder: each scene made of the SDK's message objects and encoded
-    by it. ``ViewBuilder`` makes the same bytes faster; this one is what it is tested
-    against (tests/recorder/view/test_foxglove_fast.py)."""
+    What both builders share: the routing of the messages, the run as the scene needs it
+    (the trail's samples, the headings, the shape's fit), /events and /metrics. A
+    subclass encodes the scene (``_here``: each rover's position as its lines take it;
+    ``_scene``) and keeps the pieces it caches to itself (``_trail_sampled`` tells it
+    that the trail's samples changed)."""
 
     def __init__(self, config: RunConfig, *, trail_points: int = TRAIL_POINTS) -> None:
         if trail_points < 1:
@@ -191,6 +221,12 @@ class ReferenceViewBuilder:
         self.telemetry_keys = {keys.telemetry(run, i): i for i in range(n)}
         # the topics whose messages can make anything: a caller may leave the others out
         self.topics = frozenset((self.state_key, self.event_key, *self.telemetry_keys))
+        # topic -> -1 (state), -2 (event) or the agent whose telemetry it is: one look-up
+        # turns away the messages that make nothing (commands, readings)
+        self._routes: dict[str, int] = dict(self.telemetry_keys)
+        self._routes[self.state_key] = -1
+        self._routes[self.event_key] = -2
+        self._rejected: dict[str, Counter[str]] = {}  # key kind: reason: messages
         self.period = max(1, round(1.0 / config.eta))
         self.trail_stride = max(1, math.ceil(self.period / trail_points))
         self.trail_points = trail_points
@@ -202,17 +238,12 @@ class ReferenceViewBuilder:
         self.last_k = -1
         self.prev_pos: np.ndarray | None = None
         self.heading = np.array([2 * math.pi * i / n + math.pi / 2 for i in range(n)])
-        self.trail: list[tuple[int, list[Point3]]] = []  # (step, each rover's position)
-        # (rover, state) -> its trail's line through the samples: made again only when the
-        # samples change (every trail_stride steps), the rover's last stretch apart
-        self.trail_lines: dict[tuple[int, int], LinePrimitive] = {}
+        self.trail: list[tuple[int, list]] = []  # (step, each rover's position as _here's)
         self.fit_pos: dict[int, np.ndarray] = {}  # sampled steps of the periods not yet fitted
         self.fit_tau: dict[int, np.ndarray] = {}
         self.fitted_period = 0  # the latest period fitted
         self.fit: Similarity | None = None
         self.initial: Similarity | None = None
-        self.shape_line: LinePrimitive | None = None  # the shape's line, for shape_fit
-        self.shape_fit: Similarity | None = None
         self.fit_text = "initial frame"  # what the shape's line shows
         self.pending: dict | None = None  # the metrics of the latest state's step
         self.pending_time = 0
@@ -226,19 +257,27 @@ class ReferenceViewBuilder:
 
     def take(self, topic: str, log_time: int, payload: bytes) -> list[ViewMessage]:
         """The viewing messages that ``payload`` on ``topic`` makes (often none). A
-        message that does not decode makes none (the recorder has checked it already)."""
+        message that does not decode makes none, and is counted in ``rejected``."""
+        route = self._routes.get(topic)
+        if route is None:
+            return []
         try:
-            if topic == self.state_key:
-                return self._state(log_time, payload)
-            agent = self.telemetry_keys.get(topic)
-            if agent is not None:
-                self._telemetry(agent, payload)
+            if route >= 0:
+                self._telemetry(route, payload)
                 return []
-            if topic == self.event_key:
-                return [self._event(log_time, Event.decode(payload))]
-        except (MessageError, KeyError, ValueError, TypeError):  # ExtraData is a ValueError
-            pass
-        return []
+            if route == -1:
+                return self._state(log_time, payload)
+            return [self._event(log_time, Event.decode(payload))]
+        except MessageError as exc:
+            kind = "telemetry" if route >= 0 else "state" if route == -1 else "event"
+            self._rejected.setdefault(kind, Counter())[exc.reason] += 1
+            return []
+
+    @property
+    def rejected(self) -> dict[str, dict[str, int]]:
+        """{key kind: {reason: count}} of the messages that made nothing because they did
+        not decode (as ``RunLog.rejected`` counts them)."""
+        return {kind: dict(sorted(c.items())) for kind, c in sorted(self._rejected.items())}
 
     def finish(self) -> list[ViewMessage]:
         """What is still held: the metrics of the last step."""
@@ -247,12 +286,10 @@ class ReferenceViewBuilder:
         return out
 
     def _telemetry(self, agent: int, payload: bytes) -> None:
-        data = msgpack.unpackb(payload, raw=False)
-        if type(data) is not dict:
-            return
+        data = unpack(payload)
         k = data.get("k")
         if type(k) is not int:
-            return
+            raise MessageError("wrong-type", f"'k' must be an integer, got {short_repr(k)}")
         tau = _finite_float(data.get("tau"))
         if tau is not None and k % self.fit_stride == 0 and k // self.period >= self.fitted_period:
             taus = self.fit_tau.get(k)
@@ -269,20 +306,12 @@ class ReferenceViewBuilder:
                     self.means.setdefault(name, {})[agent] = value
 
     def _state(self, log_time: int, payload: bytes) -> list[ViewMessage]:
-        data = unpack(payload)  # checked by the recorder already: only what is used here
-        k, pos, alive = data["k"], np.array(data["pos"], dtype=float), data["alive"]
-        if (
-            type(k) is not int
-            or pos.shape != (self.n, 2)
-            or not np.isfinite(pos).all()
-            or not isinstance(alive, list)
-            or len(alive) != self.n
-            or k <= self.last_k
-        ):
-            return []  # another run's, a bad one, or a state republished after a pause
+        data = unpack(payload)
+        k, pos, alive = _state_fields(data, self.n)
+        if k <= self.last_k:
+            return []  # a state republished after a pause
         out: list[ViewMessage] = []
         self._flush_metrics(out)
-        alive = np.array(alive, dtype=bool)
         real = data.get("real")
         if not (isinstance(real, list) and len(real) == self.n
                 and all(type(r) is bool for r in real)):  # fmt: skip
@@ -305,9 +334,18 @@ class ReferenceViewBuilder:
         self.last_k = k
         return out
 
+    @abstractmethod
     def _here(self, pos: np.ndarray) -> list:
-        """Each rover's position as the scene's lines take it."""
-        return _points(pos)
+        """Each rover's position as the scene's lines take it (kept in the trail)."""
+
+    @abstractmethod
+    def _trail_sampled(self) -> None:
+        """The trail's samples changed: drop what was made of the old ones."""
+
+    @abstractmethod
+    def _scene(self, log_time: int, k: int, pos: np.ndarray, here: list,
+               alive: list[bool], real: list[bool] | None) -> bytes:  # fmt: skip
+        """The encoded ``foxglove.SceneUpdate`` of the state at step ``k``."""
 
     def _event(self, log_time: int, event: Event) -> ViewMessage:
         level = LogLevel.Warning if event.kind in WARNING_EVENTS else LogLevel.Info
@@ -335,13 +373,13 @@ class ReferenceViewBuilder:
             self.heading = np.where(moved, np.arctan2(d[:, 1], d[:, 0]), self.heading)
         self.prev_pos = pos
 
-    def _keep(self, k: int, pos: np.ndarray, here: list[Point3]) -> None:
+    def _keep(self, k: int, pos: np.ndarray, here: list) -> None:
         """The trail's samples; the fit's samples; a fit once a period is complete."""
         if k % self.trail_stride == 0:  # samples within the last lap until the next one
             self.trail.append((k, here))
             while self.trail[0][0] < k - self.period + self.trail_stride:
                 self.trail.pop(0)
-            self.trail_lines.clear()
+            self._trail_sampled()
         if k % self.fit_stride == 0:
             self.fit_pos[k] = pos
         complete = k // self.period  # periods 1 .. complete are over
@@ -374,6 +412,36 @@ class ReferenceViewBuilder:
                     f"x_t={fit.x_t:.6g} y_t={fit.y_t:.6g}"
                 )
 
+    def _flush_metrics(self, out: list[ViewMessage]) -> None:
+        metrics = self.pending
+        if metrics is None:
+            return
+        for name, values in self.means.items():
+            metrics[name] = sum(values.values()) / len(values)
+        data = _JSON_SORTED(metrics).encode()
+        out.append(ViewMessage(METRICS_TOPIC, METRICS_VIEW_SCHEMA, self.pending_time, data))
+        self.pending = None
+
+
+class ReferenceViewBuilder(BaseViewBuilder):
+    """The straightforward builder: each scene made of the SDK's message objects and
+    encoded by it. ``ViewBuilder`` makes the same bytes faster; this one is what it is
+    tested against (tests/recorder/view/test_foxglove_fast.py)."""
+
+    def __init__(self, config: RunConfig, *, trail_points: int = TRAIL_POINTS) -> None:
+        super().__init__(config, trail_points=trail_points)
+        # (rover, state) -> its trail's line through the samples: made again only when the
+        # samples change (every trail_stride steps), the rover's last stretch apart
+        self._trail_lines: dict[tuple[int, int], LinePrimitive] = {}
+        self._shape_line: LinePrimitive | None = None  # the shape's line, for _shape_fit
+        self._shape_fit: Similarity | None = None
+
+    def _here(self, pos: np.ndarray) -> list[Point3]:
+        return _points(pos)
+
+    def _trail_sampled(self) -> None:
+        self._trail_lines.clear()
+
     def _scene(self, log_time: int, k: int, pos: np.ndarray, here: list[Point3],
                alive: list[bool], real: list[bool] | None) -> bytes:  # fmt: skip
         stamp = _timestamp(log_time)
@@ -398,10 +466,10 @@ class ReferenceViewBuilder:
                 head_diameter=self.arrow * 0.35,
                 color=_COLORS[state],
             )
-            trail = self.trail_lines.get((i, state))
+            trail = self._trail_lines.get((i, state))
             if trail is None:
                 points = [p[i] for _, p in self.trail] or [here[i]]
-                trail = self.trail_lines[(i, state)] = _line(points, _TRAIL_COLORS[state], 1.5)
+                trail = self._trail_lines[(i, state)] = _line(points, _TRAIL_COLORS[state], 1.5)
             lines = [
                 trail,  # the samples of the last lap
                 _line([last[i], here[i]], _TRAIL_COLORS[state], 1.5),  # the last sample to here
@@ -409,29 +477,19 @@ class ReferenceViewBuilder:
             ]
             entities.append(SceneEntity(timestamp=stamp, frame_id=FRAME, id=f"rover/{i}",
                                         arrows=[arrow], lines=lines))  # fmt: skip
-        if self.shape_line is None or self.shape_fit is not self.fit:
+        if self._shape_line is None or self._shape_fit is not self.fit:
             fit = self.fit if self.fit is not None else self.initial
             color = _color(SHAPE_FITTED if self.fit is not None else SHAPE_INITIAL)
-            self.shape_line = _line(_points(fit.apply(self.curve)), color, 2.0,
-                                    LinePrimitiveLineType.LineLoop)  # fmt: skip
-            self.shape_fit = self.fit
+            self._shape_line = _line(_points(fit.apply(self.curve)), color, 2.0,
+                                     LinePrimitiveLineType.LineLoop)  # fmt: skip
+            self._shape_fit = self.fit
         metadata = [
             KeyValuePair(key="k", value=str(k)),
             KeyValuePair(key="fit", value=self.fit_text),
         ]
         entities.append(SceneEntity(timestamp=stamp, frame_id=FRAME, id="shape",
-                                    lines=[self.shape_line], metadata=metadata))  # fmt: skip
+                                    lines=[self._shape_line], metadata=metadata))  # fmt: skip
         return SceneUpdate(entities=entities).encode()
-
-    def _flush_metrics(self, out: list[ViewMessage]) -> None:
-        metrics = self.pending
-        if metrics is None:
-            return
-        for name, values in self.means.items():
-            metrics[name] = sum(values.values()) / len(values)
-        data = _JSON_SORTED(metrics).encode()
-        out.append(ViewMessage(METRICS_TOPIC, METRICS_VIEW_SCHEMA, self.pending_time, data))
-        self.pending = None
 
 
 # --- the fast builder: the scene's protobuf written directly ---------------------------
@@ -502,22 +560,15 @@ def _line_field(parts: tuple[bytes, bytes], points: bytes) -> bytes:
     return b"\x5a" + _varint(len(head) + len(points) + len(tail)) + head + points + tail
 
 
-class ViewBuilder(ReferenceViewBuilder):
-    """The viewing messages of one run; feed it every logged message with ``take``.
-
-    The same bytes as ``ReferenceViewBuilder``, made faster: one dictionary look-up turns
-    away the messages that make nothing (commands, readings), and each scene's protobuf
-    is written from pieces (each rover's position encoded once a step and shared by its
+class ViewBuilder(BaseViewBuilder):
+    """The same bytes as ``ReferenceViewBuilder``, made faster: each scene's protobuf is
+    written from pieces (each rover's position encoded once a step and shared by its
     three lines, a trail's line once a sample, the constant fields once a run) instead of
     some 200 SDK objects a step."""
 
     def __init__(self, config: RunConfig, *, trail_points: int = TRAIL_POINTS) -> None:
         super().__init__(config, trail_points=trail_points)
         n = self.n
-        # topic -> -1 (state), -2 (event) or the agent whose telemetry it is
-        self._routes: dict[str, int] = dict(self.telemetry_keys)
-        self._routes[self.state_key] = -1
-        self._routes[self.event_key] = -2
         self._ids = [SceneEntity(id=f"rover/{i}").encode() for i in range(n)]
         self._frame = SceneEntity(frame_id=FRAME).encode()
         self._arrow_heads, self._arrow_tails = [], []
@@ -547,25 +598,15 @@ class ViewBuilder(ReferenceViewBuilder):
             lines = len(self._tail_open[state]) + len(self._middle[state]) + len(self._link_close)
             self._usual_size.append(arrow + lines + 2 * two)
         self._usual_size = [[len(i) + size for size in self._usual_size] for i in self._ids]
-        # self.trail's samples are each rover's point encoded (``_point_field``), and
-        # self.trail_lines (rover * 3 + state -> a trail's field) holds bytes
+        # self.trail's samples are each rover's point encoded (``_point_field``)
         self._trail_points: list[bytes] = []  # each rover's trail samples, joined
+        self._trail_fields: dict[int, bytes] = {}  # rover * 3 + state -> its trail's field
+        self._shape_field: bytes | None = None  # the shape's line, for _shape_fit
+        self._shape_fit: Similarity | None = None
 
-    def take(self, topic: str, log_time: int, payload: bytes) -> list[ViewMessage]:
-        """The viewing messages that ``payload`` on ``topic`` makes (often none). A
-        message that does not decode makes none (the recorder has checked it already)."""
-        route = self._routes.get(topic)
-        if route is None:
-            return []
-        try:
-            if route >= 0:
-                self._telemetry(route, payload)
-                return []
-            if route == -1:
-                return self._state(log_time, payload)
-            return [self._event(log_time, Event.decode(payload))]
-        except (MessageError, KeyError, ValueError, TypeError):  # ExtraData is a ValueError
-            return []
+    def _trail_sampled(self) -> None:
+        self._trail_points = [b"".join(rover) for rover in zip(*[p for _, p in self.trail])]
+        self._trail_fields.clear()
 
     def _here(self, pos: np.ndarray) -> list[bytes]:
         """Each rover's position encoded once, as an element of LinePrimitive.points."""
@@ -594,9 +635,7 @@ class ViewBuilder(ReferenceViewBuilder):
             if real is not None
             else [0 if a else 1 for a in alive]
         )
-        trails = self.trail_lines  # rover * 3 + state -> its trail's field, until a sample
-        if not trails and self.trail:
-            self._trail_points = [b"".join(rover) for rover in zip(*[p for _, p in self.trail])]
+        trails = self._trail_fields  # rover * 3 + state -> its trail's field, until a sample
         trail_points, trail_parts = self._trail_points, self._trail_parts
         ids, heads, tails = self._ids, self._arrow_heads, self._arrow_tails
         tail_open, middle, link_close = self._tail_open, self._middle, self._link_close
@@ -628,18 +667,18 @@ class ViewBuilder(ReferenceViewBuilder):
                 _line_field(self._link_parts, at + pred),
             ))  # fmt: skip
             parts += (b"\x12", varint(len(stamp) + len(body)), stamp, body)
-        if self.shape_line is None or self.shape_fit is not self.fit:
+        if self._shape_field is None or self._shape_fit is not self.fit:
             fit = self.fit if self.fit is not None else self.initial
             color = _color(SHAPE_FITTED if self.fit is not None else SHAPE_INITIAL)
             points = b"".join(_point_field(x, y) for x, y in fit.apply(self.curve).tolist())
             kind = LinePrimitiveLineType.LineLoop
-            self.shape_line = _line_field(_line_parts(color, 2.0, kind), points)
-            self.shape_fit = self.fit
+            self._shape_field = _line_field(_line_parts(color, 2.0, kind), points)
+            self._shape_fit = self.fit
         metadata = [
             KeyValuePair(key="k", value=str(k)),
             KeyValuePair(key="fit", value=self.fit_text),
         ]
         shape = SceneEntity(timestamp=_timestamp(log_time), frame_id=FRAME, id="shape",
-                            metadata=metadata).encode() + self.shape_line  # fmt: skip
+                            metadata=metadata).encode() + self._shape_field  # fmt: skip
         parts += (b"\x12", varint(len(shape)), shape)
         return b"".join(parts)

@@ -23,7 +23,7 @@ import foxglove
 from foxglove.websocket import ChannelView, Client, ServerListener
 
 from recorder.errors import RecorderError
-from recorder.view.foxglove import SCENE_TOPIC, SCHEMAS, ReferenceViewBuilder, ViewMessage
+from recorder.view.foxglove import SCENE_TOPIC, SCHEMAS, BaseViewBuilder, ViewMessage
 
 DEFAULT_PORT = 8765
 DEFAULT_HOST = "127.0.0.1"
@@ -166,7 +166,7 @@ class Tap:
 
     def __init__(
         self,
-        builder: ReferenceViewBuilder,
+        builder: BaseViewBuilder,
         live: LiveView | None = None,
         scene_hz: float = LIVE_SCENE_HZ,
         clock: Callable[[], float] = time.monotonic,

@@ -28,6 +28,7 @@ from recorder.view.foxglove import (
     SHAPE_INITIAL,
     SHAPE_POINTS,
     TRAIL_POINTS,
+    ReferenceViewBuilder,
     ViewBuilder,
 )
 
@@ -170,6 +171,40 @@ def test_method_1_metrics_have_no_achievement_and_the_record_is_unchanged(tmp_pa
     assert kept[0] == kept[1]  # the viewing channels are extra: the record is the same
 
 
+@pytest.mark.parametrize("builder_class", [ViewBuilder, ReferenceViewBuilder])
+def test_malformed_messages_are_dropped_and_counted_never_raised(builder_class):
+    """What a log replayed from anywhere may hold, on each channel a builder reads: each
+    makes nothing and is counted under its key kind, and the run's next state still
+    makes its scene."""
+    config = RunConfig(run_id="bad", n_agents=2, steps=10)
+    builder = builder_class(config)
+    good = WorldState(0, 0.0, ((0.0, 0.0), (1.0, 0.0)), (0.0,) * 2, (True,) * 2, (-1,) * 2)
+    wire = good.to_wire()
+    nested = b"\x91" * 100_000 + b"\x00"  # an array in an array ..., 100,000 deep
+    junk = [b"", b"\xc1", b"\x93\x01\x02", b"\x92\x01\x02", nested, pack({"k": "1"}), pack({1: 2}),
+            b"\x00" * (2 << 20)]  # fmt: skip
+    states = junk + [pack(wire | change) for change in (
+        {"k": 1.0}, {"k": None}, {"pos": "xy"}, {"pos": [[0.0, 0.0]]}, {"pos": [[0.0], [1.0]]},
+        {"pos": [["0", 0.0], [1.0, 0.0]]}, {"pos": [[None, 0.0], [1.0, 0.0]]},
+        {"pos": [{}, [1.0, 0.0]]}, {"pos": [[math.inf, 0.0], [1.0, 0.0]]},
+        {"alive": [1, 1]}, {"alive": True}, {"alive": [True]},
+    )] + [pack({k: v for k, v in wire.items() if k != "pos"})]  # fmt: skip
+    telemetry = junk + [pack({"tau": 0.5}), pack({"k": [1], "tau": 0.5})]
+    events = junk + [pack({"kind": 3, "k": 0}), pack({"k": 0}), pack({"kind": "x", "k": -5})]
+    run = config.run_id
+    for topic, payloads in ((keys.world_state(run), states), (keys.telemetry(run, 1), telemetry),
+                            (keys.event(run), events)):  # fmt: skip
+        for payload in payloads:
+            assert builder.take(topic, 0, payload) == []
+    counts = {kind: sum(c.values()) for kind, c in builder.rejected.items()}
+    assert counts == {"state": len(states), "telemetry": len(telemetry), "event": len(events)}
+    assert set(builder.rejected["state"]) == {
+        "decode", "not-a-map", "too-large", "wrong-type", "out-of-range", "non-finite"
+    }  # fmt: skip
+    assert [m.topic for m in builder.take(keys.world_state(run), 0, good.encode())] == [SCENE_TOPIC]
+    assert builder.take(keys.cmd(run, 0), 0, b"\xc1") == [] and "cmd" not in builder.rejected
+
+
 def test_lost_and_real_rovers_are_coloured_and_bad_messages_make_nothing(tmp_path):
     config = RunConfig(run_id="lost", n_agents=3, steps=10)
     builder = ViewBuilder(config)
@@ -182,6 +217,11 @@ def test_lost_and_real_rovers_are_coloured_and_bad_messages_make_nothing(tmp_pat
     state = WorldState(0, 0.0, ((0.0, 0.0), (1.0, 0.0), (nan := math.nan, 0.0)), (0.0,) * 3,
                        (True, True, True), (-1,) * 3)  # fmt: skip
     assert nan != nan and builder.take(state_key, 0, state.encode()) == []  # NaN: nothing
+    assert builder.rejected == {
+        "event": {"decode": 1},
+        "state": {"decode": 1, "non-finite": 1, "out-of-range": 1},
+        "telemetry": {"not-a-map": 1},
+    }
     state = WorldState(1, 0.1, ((0.0, 0.0), (1.0, 0.0), (0.0, 1.0)), (0.0,) * 3,
                        (True, False, True), (-1,) * 3)  # fmt: skip
     wire = state.to_wire() | {"real": [False, False, True], "heading": [0.0, 1.0, 2.0]}

@@ -10,6 +10,9 @@ import json
 import math
 
 import pytest
+from fuzzing import FAST, json_values
+from hypothesis import given
+from hypothesis import strategies as st
 
 from agents.plugin import create_controller
 from agents.runconfig import RunConfig
@@ -81,13 +84,14 @@ def views(builder, messages) -> list:
 
 
 def assert_same(config: RunConfig, messages, **options) -> list:
-    """Both builders' messages, equal; the reference's returned."""
-    want = views(ReferenceViewBuilder(config, **options), messages)
-    got = views(ViewBuilder(config, **options), messages)
+    """Both builders' messages and rejects, equal; the reference's messages returned."""
+    reference, fast = ReferenceViewBuilder(config, **options), ViewBuilder(config, **options)
+    want, got = views(reference, messages), views(fast, messages)
     assert len(got) == len(want)
     for g, w in zip(got, want, strict=True):
         assert (g.topic, g.schema, g.log_time) == (w.topic, w.schema, w.log_time)
         assert g.data == w.data, (g.topic, g.log_time)
+    assert fast.rejected == reference.rejected
     return want
 
 
@@ -170,6 +174,46 @@ def test_zero_values_and_bad_messages():
     messages.append((keys.event("zero"), 10**9, Event("stall", 4, detail="x").encode()))
     out = assert_same(config, messages)
     assert len(scenes(out)) == 5 and out[-1].topic == METRICS_TOPIC
+    builder = ViewBuilder(config)
+    views(builder, messages)
+    assert builder.rejected == {
+        "event": {"decode": 1},
+        "state": {"decode": 1, "non-finite": 1, "out-of-range": 1},
+        "telemetry": {"not-a-map": 1},
+    }  # the republished state (step 3 again) is no reject
+
+
+NUMBERS = st.floats() | st.integers(min_value=-(2**63), max_value=2**64 - 1)
+STATE_FIELDS = st.sampled_from(["k", "pos", "alive", "real", "heading", "t"])
+
+
+@FAST
+@given(
+    st.dictionaries(STATE_FIELDS, json_values(NUMBERS, list_size=4), max_size=3),
+    json_values(NUMBERS, list_size=4),
+)
+def test_fuzzed_messages_make_the_same_bytes_or_the_same_reject(changes, value):
+    """A state with some fields replaced by anything msgpack holds, and anything as
+    telemetry or as an event: neither builder raises, both make the same bytes and count
+    the same rejects, and a state makes its scene unless it is counted as refused (or its
+    step is before the first, which is no fault)."""
+    config = RunConfig(run_id="fuzz", n_agents=3, steps=10)
+    wire = WorldState(0, 0.0, ((0.0, 1.0), (1.0, 0.5), (2.0, 1.5)), (0.0,) * 3, (True,) * 3,
+                      (-1,) * 3).to_wire() | changes  # fmt: skip
+    messages = [(keys.world_state("fuzz"), 0, pack(wire)),
+                (keys.telemetry("fuzz", 2), 0, pack(value) if isinstance(value, dict)
+                 else pack({"k": 0, "tau": 0.5, "x": value})),
+                (keys.event("fuzz"), 0, pack({"kind": "x", "k": 0, "detail": value}))]  # fmt: skip
+    reference, fast = ReferenceViewBuilder(config), ViewBuilder(config)
+    made = [reference.take(*messages[0]), fast.take(*messages[0])]
+    assert [m.data for m in made[0]] == [m.data for m in made[1]]
+    for message in messages[1:]:
+        assert [m.data for m in reference.take(*message)] == [m.data for m in fast.take(*message)]
+    assert fast.rejected == reference.rejected
+    refused = sum(reference.rejected.get("state", {}).values())
+    early = type(wire["k"]) is int and wire["k"] < 0
+    assert refused in (0, 1) and (len(made[0]) == 0) == (refused == 1 or early)
+    assert [m.topic for m in made[0]] in ([], [SCENE_TOPIC])
 
 
 def test_the_wire_pieces_are_the_sdks():
