@@ -18,7 +18,7 @@ from bus.links import LinkTable
 from bus.messages import Command, Event, Sensor
 from deploy.inproc import run_inproc
 from deploy.run_swarm import main as run_swarm_main
-from recorder.log import read_log
+from recorder.logfile.log import read_log
 from world.model import WorldModel, draw_frames, initial_positions
 
 
@@ -135,7 +135,7 @@ def test_log_layout_follows_the_spec(tmp_path):
         keys.world_state("t"),
         keys.world_run("t"),
         keys.event("t"),
-        "/scene",  # the viewing channels (recorder.foxglove)
+        "/scene",  # the viewing channels (recorder.view.foxglove)
         "/events",
         "/metrics",
     }

@@ -12,8 +12,8 @@ import pytest
 from conftest import StateWatch, launcher_exited, left_behind, logs_dir, wait_for_processes
 
 from bus.session import free_tcp_port
-from recorder.log import read_log
-from recorder.recover import recover
+from recorder.logfile.log import read_log
+from recorder.record.recover import recover
 from world.stdout import LineKind, parse_line
 
 pytestmark = pytest.mark.processes
