@@ -23,6 +23,13 @@ T = TypeVar("T")
 DEADLINE = 30.0
 
 
+def with_sigint_ignored(argv: list[str]) -> list[str]:
+    """``argv`` started with SIGINT ignored, as every background job of a script is (and
+    whatever the test harness itself runs in the background): a tool that promises to stop
+    on Ctrl-C must install its handler, not count on Python's default."""
+    return ["bash", "-c", 'trap "" INT; exec "$@"', "bash", *argv]
+
+
 def wait_for(
     condition: Callable[[], T | None],
     what: str,

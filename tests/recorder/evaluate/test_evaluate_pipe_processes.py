@@ -6,6 +6,7 @@ import subprocess
 import sys
 
 import pytest
+from conftest import with_sigint_ignored
 
 from agents.runconfig import RunConfig
 from deploy.inproc import run_inproc
@@ -61,7 +62,9 @@ def test_ctrl_c_exits_130_quietly_and_writes_nothing(tmp_path):
     run_inproc(RunConfig(run_id="sig", n_agents=10, steps=1000, seed=1), path)
     out = tmp_path / "d.json"
     argv = [sys.executable, "-m", "recorder.evaluate", str(path), "--json", str(out)]
-    process = subprocess.Popen([*argv, "--effort", "20"], stderr=subprocess.PIPE, text=True)
+    process = subprocess.Popen(
+        with_sigint_ignored([*argv, "--effort", "20"]), stderr=subprocess.PIPE, text=True
+    )
     seen = ""
     while "/10 [" not in seen:  # the progress bar: scoring has begun
         char = process.stderr.read(1)

@@ -9,7 +9,7 @@ from pathlib import Path
 import imageio.v2 as iio2
 import numpy as np
 import pytest
-from conftest import DEADLINE, wait_for
+from conftest import DEADLINE, wait_for, with_sigint_ignored
 
 from agents.runconfig import RunConfig
 from deploy.inproc import run_inproc
@@ -59,8 +59,8 @@ def test_ctrl_c_leaves_nothing_and_exits_130(log, tmp_path):
     """SIGINT mid-video (ffmpeg running): exit 130, no output, no temporary, no ffmpeg left."""
     out = tmp_path / "stopped.mp4"
     render = subprocess.Popen(
-        [sys.executable, "-m", "recorder.view.render", str(log), "--out", str(out), "--speed", "2",
-         "--width", "240"],
+        with_sigint_ignored([sys.executable, "-m", "recorder.view.render", str(log), "--out",
+                             str(out), "--speed", "2", "--width", "240"]),
         stderr=subprocess.PIPE,
         text=True,
     )  # fmt: skip
