@@ -14,13 +14,14 @@ from typing import ClassVar
 from bus.errors import BusError
 
 
-def interrupt_on_sigint() -> None:
-    """Make SIGINT raise KeyboardInterrupt here, as Python does by default, also in a
-    process started with SIGINT ignored (every background job of a script, and whatever it
-    starts, inherits that; Python then leaves it ignored, and a Ctrl-C or ``kill -INT``
-    would let a tool run to its end). For tools that stop on KeyboardInterrupt; nodes
-    install a StopFlag instead."""
-    signal.signal(signal.SIGINT, signal.default_int_handler)
+def interrupt_on(*signals: int) -> None:
+    """Make each of ``signals`` raise KeyboardInterrupt here, as Python's default SIGINT
+    handler does, also in a process started with SIGINT ignored (every background job of
+    a script, and whatever it starts, inherits that; Python then leaves it ignored, and a
+    Ctrl-C or ``kill -INT`` would let a tool run to its end). For tools that stop on
+    KeyboardInterrupt (SIGINT, or SIGINT and SIGTERM); nodes install a StopFlag instead."""
+    for signum in signals:
+        signal.signal(signum, signal.default_int_handler)
 
 
 def join(thread: threading.Thread) -> None:

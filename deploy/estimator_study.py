@@ -14,6 +14,7 @@ from __future__ import annotations
 import argparse
 import json
 import shlex
+import signal
 import sys
 from datetime import UTC, datetime
 from pathlib import Path
@@ -21,7 +22,7 @@ from pathlib import Path
 if __package__ in (None, ""):  # run as a script: the repository on the path
     sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from bus.stopflag import interrupt_on_sigint
+from bus.stopflag import interrupt_on
 from deploy.paper import PaperError  # noqa: E402
 from deploy.paper.figures import ds_panels  # noqa: E402
 from deploy.paper.runner import RunResult, run_all  # noqa: E402
@@ -120,7 +121,7 @@ def compose(data: dict, outcomes: list) -> str:
 
 
 def main(argv: list[str] | None = None) -> int:
-    interrupt_on_sigint()
+    interrupt_on(signal.SIGINT)
     parser = build_parser()
     args = parser.parse_args(argv)
     if args.seeds < 1:

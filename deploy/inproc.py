@@ -13,8 +13,6 @@ step in progress, with a complete log and a summary marked interrupted.
 from __future__ import annotations
 
 import json
-import signal
-import threading
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -28,6 +26,7 @@ from agents.runconfig import RunConfig
 from agents.shapes import shape_from_spec
 from bus import keys
 from bus.messages import Command, Event, Sensor, Telemetry, WorldState
+from deploy.signals import SignalFlag, flagging
 from recorder.logfile.log import LogWriter
 from recorder.view.foxglove import ViewBuilder
 from recorder.view.live import LiveView, Tap
@@ -54,29 +53,6 @@ class RunSummary:
     times: RunTimes = field(default_factory=RunTimes)
     interrupted: bool = False  # stopped by Ctrl-C or SIGTERM; the log is complete
     summary: dict[str, Any] = field(default_factory=dict)  # the world's summary fields
-
-
-class _StopRequests:
-    """SIGINT and SIGTERM set a flag that the step loop reads between steps, so that a
-    step is never cut in half (in the main thread only; elsewhere Ctrl-C raises
-    KeyboardInterrupt as usual)."""
-
-    def __init__(self) -> None:
-        self.requested = False
-        self._previous: dict[int, Any] = {}
-
-    def __enter__(self) -> _StopRequests:
-        if threading.current_thread() is threading.main_thread():
-            for sig in (signal.SIGINT, signal.SIGTERM):
-                self._previous[sig] = signal.signal(sig, self._handler)
-        return self
-
-    def _handler(self, _signum: int, _frame: object) -> None:
-        self.requested = True
-
-    def __exit__(self, *exc: object) -> None:
-        for sig, handler in self._previous.items():
-            signal.signal(sig, handler)
 
 
 class _Agents:
@@ -139,13 +115,13 @@ def run_inproc(
     interrupted = False
     step_seconds: list[float] = []
     views = Tap(ViewBuilder(config), live, log=viewing) if viewing or live is not None else None
-    with LogWriter(out, config, views=views, watch=watch) as log, _StopRequests() as stop:
+    with LogWriter(out, config, views=views, watch=watch) as log, flagging(SignalFlag()) as stop:
         log.write(keys.world_run(run), 0, config.encode())  # as the world publishes it
         log.write(event_key, 0, Event(kind="run-start", k=0, detail="inproc").encode())
         bar = tqdm(total=config.steps, disable=not progress, unit="step", mininterval=0.5)
         try:
             for k in range(config.steps):
-                if stop.requested:
+                if stop.signal is not None:
                     interrupted = True
                     break
                 t0 = clock()

@@ -20,6 +20,7 @@ import json
 import os
 import platform
 import shlex
+import signal
 import subprocess
 import sys
 import tempfile
@@ -27,7 +28,7 @@ import time
 from datetime import UTC, datetime
 from pathlib import Path
 
-from bus.stopflag import interrupt_on_sigint
+from bus.stopflag import interrupt_on
 from deploy.paper import PaperError
 from deploy.paper.experiments import SHAPES, Plan, Setting, build_plan
 from deploy.paper.figures import (
@@ -256,7 +257,7 @@ def figures(plan: Plan, results, kept, out: Path, bus) -> None:
 
 
 def main(argv: list[str] | None = None) -> int:
-    interrupt_on_sigint()
+    interrupt_on(signal.SIGINT)
     parser = build_parser()
     args = parser.parse_args(argv)
     if args.workers is not None and args.workers < 1:

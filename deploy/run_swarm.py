@@ -12,7 +12,7 @@ from __future__ import annotations
 import signal
 import sys
 
-from deploy.signals import STOP_SIGNALS, SignalFlag, SignalsSeen
+from deploy.signals import SignalFlag, SignalsSeen, interrupting
 
 EARLY = SignalFlag()  # a signal while the modules below load (zenoh's take a while)
 if __name__ == "__main__":
@@ -226,13 +226,6 @@ def _main(argv: list[str] | None, stop: SignalFlag) -> int:
 def _inproc(args: argparse.Namespace, config, out: Path, stop: SignalFlag) -> int:
     from deploy.inproc import run_inproc
 
-    def interrupt(signum: int, frame: object) -> None:
-        first = stop.signal is None
-        stop.handler(signum, frame)
-        if first:  # once: a second signal must not break the log's finishing
-            raise KeyboardInterrupt
-
-    previous = {s: signal.signal(s, interrupt) for s in STOP_SIGNALS}
     summary = None
     tap = None
     if not args.no_eval and args.plot is None:  # the summary's periods, scored as they come
@@ -241,17 +234,19 @@ def _inproc(args: argparse.Namespace, config, out: Path, stop: SignalFlag) -> in
         tap = SummaryTap(config)
     with SignalsSeen() as seen, contextlib.ExitStack() as viewing:  # run_inproc: its own flag
         try:
-            live = None if args.view is None else viewing.enter_context(LiveView(args.view))
-            if live is not None:
-                say(f"serving /scene, /events and /metrics on {live.url}")
-            summary = run_inproc(config, out, progress=not args.no_progress, live=live, watch=tap)
+            # once: a second signal must not break the log's finishing
+            with interrupting(stop):
+                live = None if args.view is None else viewing.enter_context(LiveView(args.view))
+                if live is not None:
+                    say(f"serving /scene, /events and /metrics on {live.url}")
+                summary = run_inproc(
+                    config, out, progress=not args.no_progress, live=live, watch=tap
+                )
         except KeyboardInterrupt:
             pass
         except OSError as exc:  # the log's disk is full: one line, no traceback
             say(f"failed: {cannot_write(out, exc)}")
             return 1
-        finally:
-            SignalFlag.restore(previous)
     for signum in seen.signals:
         stop.handler(signum, None)
     if stop.signal is None and (summary is None or getattr(summary, "interrupted", False)):

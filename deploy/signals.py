@@ -5,6 +5,7 @@ from __future__ import annotations
 import contextlib
 import signal
 import socket
+import threading
 from collections.abc import Iterator
 from typing import Any
 
@@ -32,6 +33,21 @@ class SignalFlag:
     def restore(previous: dict[int, Any]) -> None:
         for sig, handler in previous.items():
             signal.signal(sig, handler)
+
+
+@contextlib.contextmanager
+def flagging(flag: SignalFlag) -> Iterator[SignalFlag]:
+    """Inside, a stop signal only sets ``flag``, for a loop that reads it between steps
+    (so that a step is never cut in half); in the main thread only: elsewhere signals are
+    left to their handlers."""
+    if threading.current_thread() is not threading.main_thread():
+        yield flag
+        return
+    previous = flag.install()
+    try:
+        yield flag
+    finally:
+        SignalFlag.restore(previous)
 
 
 @contextlib.contextmanager

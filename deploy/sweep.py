@@ -40,6 +40,7 @@ from agents.errors import AgentsError
 from agents.runconfig import RunConfig
 from agents.shapes import shape_from_spec
 from bus.errors import BusError
+from bus.stopflag import interrupt_on
 from deploy.options import MAX_ALPHA
 from deploy.paper import PaperError
 from deploy.paper.experiments import METHOD2_BETA, STEPS, Setting
@@ -498,12 +499,8 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
-def _interrupt(_signum: int, _frame: object) -> None:
-    raise KeyboardInterrupt
-
-
 def main(argv: Sequence[str] | None = None) -> int:
-    signal.signal(signal.SIGTERM, _interrupt)  # as Ctrl-C: the finished cells are kept
+    interrupt_on(signal.SIGINT, signal.SIGTERM)  # SIGTERM as Ctrl-C: the finished cells are kept
     parser = build_parser()
     args = parser.parse_args(argv)
     try:

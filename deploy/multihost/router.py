@@ -11,14 +11,13 @@ from __future__ import annotations
 
 import argparse
 import json
-import signal
 import sys
-import threading
 
 import zenoh
 
 from bus.errors import BusError
 from bus.session import check_endpoint, zenoh_reason
+from bus.stopflag import StopFlag
 
 
 class RouterError(BusError):
@@ -46,7 +45,7 @@ def router_config(listen: tuple[str, ...], config_file: str | None = None) -> ze
     return conf
 
 
-def serve(conf: zenoh.Config, stop: threading.Event) -> None:
+def serve(conf: zenoh.Config, stop: StopFlag) -> None:
     """Open the router session, say so on stdout, and hold it until ``stop`` is set."""
     try:
         session = zenoh.open(conf)
@@ -72,11 +71,8 @@ def main(argv: list[str] | None = None) -> int:
         "--zenoh-config", default=None, metavar="FILE", help="a Zenoh JSON5 configuration"
     )
     args = parser.parse_args(argv)
-    stop = threading.Event()
-    for signum in (signal.SIGINT, signal.SIGTERM):
-        signal.signal(signum, lambda *_: stop.set())
     try:
-        serve(router_config(tuple(args.listen or ()), args.zenoh_config), stop)
+        serve(router_config(tuple(args.listen or ()), args.zenoh_config), StopFlag.install())
     except BusError as exc:
         print(f"router: {exc}", file=sys.stderr, flush=True)
         return 2 if isinstance(exc, ValueError) else 1

@@ -34,7 +34,7 @@ from pathlib import Path
 from tqdm import tqdm
 
 from bus.cli import OneLineErrors, print_quietly
-from bus.stopflag import interrupt_on_sigint, signal_status
+from bus.stopflag import interrupt_on, signal_status
 from recorder.errors import LogError, RecorderError
 from recorder.evaluate.metric import (
     DEFAULT_EFFORT,
@@ -387,7 +387,7 @@ def evaluate_path(path: Path, args: argparse.Namespace) -> Evaluation:
 
 def main(argv: Sequence[str] | None = None) -> int:
     """The command line; returns the exit status."""
-    interrupt_on_sigint()
+    interrupt_on(signal.SIGINT)
     args = build_parser().parse_args(argv)
     try:
         asked = outputs(args)

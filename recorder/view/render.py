@@ -39,6 +39,7 @@ import argparse
 import contextlib
 import math
 import os
+import signal
 import sys
 import tempfile
 from collections.abc import Callable, Sequence
@@ -58,7 +59,7 @@ from agents.errors import ShapeError
 from agents.runconfig import RunConfig
 from agents.shapes import shape_from_spec
 from bus.cli import OneLineErrors
-from bus.stopflag import interrupt_on_sigint
+from bus.stopflag import interrupt_on
 from recorder.errors import EvaluationError, RecorderError
 from recorder.evaluate.metric import PeriodScore, evaluate_log, metric_topics, run_data
 from recorder.evaluate.plots import SHAPE_SAMPLES, agent_colours, agent_ticks
@@ -649,7 +650,7 @@ def video_steps(args: argparse.Namespace, scene: Scene) -> np.ndarray:
 
 def main(argv: Sequence[str] | None = None) -> int:
     """The command line; returns the exit status."""
-    interrupt_on_sigint()
+    interrupt_on(signal.SIGINT)
     args = build_parser().parse_args(argv)
     temp: Path | None = None
     try:
