@@ -4,12 +4,10 @@ The world's secret (to tell the world's messages from forged ones) comes from th
 environment variable SWARM_WORLD_SECRET, which the launcher sets.
 """
 
-import signal
+from bus.stopflag import StopFlag
 
-_EARLY: list[int] = []  # SIGINT / SIGTERM before the node's own handlers are in place
-if __name__ == "__main__":  # before the imports (zenoh's take a while): a clean stop
-    for _signum in (signal.SIGINT, signal.SIGTERM):
-        signal.signal(_signum, lambda signum, _frame: _EARLY.append(signum))
+if __name__ == "__main__":
+    StopFlag.install()  # first: a Ctrl-C during the imports below (zenoh's) is a clean stop
 
 import argparse  # noqa: E402
 import sys  # noqa: E402
@@ -110,9 +108,6 @@ def parse(argv: list[str] | None = None) -> RecorderNodeConfig:
 
 if __name__ == "__main__":
     config = parse()
-    if _EARLY:
-        log("recorder", f"stopped by signal {_EARLY[0]} while starting; no log written")
-        sys.exit(0)
     try:
         sys.exit(run_node("recorder", main, config))
     except OSError as exc:  # the log's disk is full, or gone: one line, not a traceback
