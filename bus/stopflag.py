@@ -6,6 +6,8 @@ during the imports of Zenoh or numpy is then a clean stop, not a traceback.
 
 from __future__ import annotations
 
+import os
+import select
 import signal
 import threading
 from collections.abc import Callable
@@ -64,29 +66,38 @@ def signal_status(signum: int | None) -> int:
 
 
 class StopFlag:
-    """A threading.Event that SIGINT and SIGTERM set (install in the main thread).
+    """A flag that SIGINT and SIGTERM set (install in the main thread), and any thread.
 
     ``StopFlag.current`` is the flag installed last: the waits below use it when they
     are given none, so that a node stops at once even while it waits for the world.
+
+    The signal handler takes no lock: it writes a byte to a pipe that ``wait`` selects on.
+    A handler that set a threading.Event could deadlock, since it runs in the main thread
+    between two bytecodes, also inside that Event's own ``wait`` while its lock is held
+    (an agent stopped by SIGTERM hung so, for good).
     """
 
     current: ClassVar[StopFlag | None] = None
 
     def __init__(self) -> None:
-        self.event = threading.Event()
         self.signal: int | None = None
+        self._set = False
+        self._read, self._write = os.pipe()
+        for fd in (self._read, self._write):
+            os.set_blocking(fd, False)
+        self._pid = os.getpid()
 
     @classmethod
     def install(cls) -> StopFlag:
         """The process's flag, with the handlers installed (once: a second call returns
-        the first flag, with any signal it already holds)."""
-        if cls.current is not None:
+        the first flag, with any signal it already holds; a forked child gets its own)."""
+        if cls.current is not None and cls.current._pid == os.getpid():
             return cls.current
         flag = cls()
 
         def handler(signum: int, _frame: object) -> None:
             flag.signal = signum
-            flag.event.set()
+            flag.set()
 
         signal.signal(signal.SIGINT, handler)
         signal.signal(signal.SIGTERM, handler)
@@ -94,13 +105,30 @@ class StopFlag:
         return flag
 
     def set(self) -> None:
-        self.event.set()
+        self._set = True
+        try:
+            os.write(self._write, b"!")  # the pipe stays readable: every wait returns
+        except (BlockingIOError, OSError):  # full (it is never read), or closed
+            pass
 
     def is_set(self) -> bool:
-        return self.event.is_set()
+        return self._set
 
     def wait(self, timeout: float) -> bool:
-        return self.event.wait(timeout)
+        """True once the flag is set, at once; False after ``timeout`` seconds."""
+        if not self._set:
+            poller = select.poll()  # not select(): no limit on the descriptor's number
+            poller.register(self._read, select.POLLIN)
+            poller.poll(max(0.0, timeout) * 1000.0)
+        return self._set
+
+    def __del__(self) -> None:
+        for fd in (getattr(self, "_read", None), getattr(self, "_write", None)):
+            if fd is not None:
+                try:
+                    os.close(fd)
+                except OSError:
+                    pass
 
 
 class Stopped(BusError):
