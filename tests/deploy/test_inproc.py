@@ -255,6 +255,7 @@ def test_the_log_ends_with_the_run_summary_and_its_link_counts(tmp_path):
 
 def test_ctrl_c_ends_the_log_cleanly_and_marks_the_summary(tmp_path):
     cfg = RunConfig(run_id="t", n_agents=3, steps=10**7)
+    before = signal.getsignal(signal.SIGINT)  # Python's, or SIG_IGN in a background job
     timer = threading.Timer(0.5, os.kill, (os.getpid(), signal.SIGINT))
     timer.start()
     try:
@@ -270,7 +271,7 @@ def test_ctrl_c_ends_the_log_cleanly_and_marks_the_summary(tmp_path):
     assert [e.kind for e in last[-2:]] == ["run-summary", "run-end"]
     assert last[-1].detail.endswith("(stopped)")
     assert json.loads(last[-2].detail)["outcome"] == "stopped"
-    assert signal.getsignal(signal.SIGINT) is signal.default_int_handler  # given back
+    assert signal.getsignal(signal.SIGINT) is before  # given back
 
 
 def test_a_latency_far_beyond_the_run_neither_crashes_nor_moves_a_rover(tmp_path):
