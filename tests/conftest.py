@@ -23,6 +23,28 @@ T = TypeVar("T")
 DEADLINE = 30.0
 
 
+# The test files that take longest, first: with -n each goes to a worker at the start,
+# rather than last to a worker that the others then wait for. The real-rover swarms are
+# paced by the wall clock (about 6 minutes, mostly asleep).
+LONGEST_FIRST = (
+    "world/test_robots_swarm_processes.py",
+    "deploy/test_isolation_processes.py",
+    "deploy/test_paper_processes.py",
+    "recorder/replay/test_replay_drive_processes.py",
+)
+
+
+def pytest_collection_modifyitems(items: list) -> None:
+    """Collection order, but the LONGEST_FIRST files before every other."""
+    here = Path(__file__).parent
+
+    def rank(item) -> int:
+        name = Path(item.path).relative_to(here).as_posix()
+        return LONGEST_FIRST.index(name) if name in LONGEST_FIRST else len(LONGEST_FIRST)
+
+    items.sort(key=rank)  # stable: the order within each file and among the rest stays
+
+
 def with_sigint_ignored(argv: list[str]) -> list[str]:
     """``argv`` started with SIGINT ignored, as every background job of a script is (and
     whatever the test harness itself runs in the background): a tool that promises to stop

@@ -6,6 +6,8 @@ from __future__ import annotations
 import ast
 from pathlib import Path
 
+from conftest import LONGEST_FIRST
+
 TESTS = Path(__file__).resolve().parent
 
 
@@ -39,3 +41,7 @@ def test_no_test_module_imports_another():
                 names = [node.module]
             found += [f"{path.relative_to(TESTS)}: {n}" for n in names if n.startswith("test_")]
     assert found == []
+
+
+def test_the_files_scheduled_first_exist():
+    assert [name for name in LONGEST_FIRST if not (TESTS / name).is_file()] == []
