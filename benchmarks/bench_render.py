@@ -1,4 +1,4 @@
-"""Speed of ``python -m recorder.view.render`` (recorder/view/render.py).
+"""Speed of ``python -m recorder.render`` (recorder/view/render.py).
 
     python benchmarks/bench_render.py            # the full run: about a minute
     python benchmarks/bench_render.py --quick    # 200 steps instead of 1000
@@ -40,7 +40,7 @@ def end_to_end(log: Path, out: Path, *extra: str) -> tuple[float, float]:
     before = resource.getrusage(resource.RUSAGE_CHILDREN)
     start = time.perf_counter()
     subprocess.run(
-        [sys.executable, "-m", "recorder.view.render", str(log), "--out", str(out), "--fps", "20",
+        [sys.executable, "-m", "recorder.render", str(log), "--out", str(out), "--fps", "20",
          "--every-step", "--no-progress", "--force", *extra],
         check=True,
     )  # fmt: skip

@@ -6,7 +6,7 @@
 A run is what one launch leaves beside its log: ``<run>.mcap``, ``<run>.logs/`` (the
 processes' output, run.json, pids.json) and ``<run>.recovered.mcap``; any of them makes
 the run. ``list`` shows each run's id, date (the log's modification time, else its
-folder's), outcome (``recorder.logfile.info``: the ``run-summary`` event's outcome; ``truncated``
+folder's), outcome (``recorder.info``: the ``run-summary`` event's outcome; ``truncated``
 for a log cut short; ``no log``; ``unreadable``) and size, oldest first.
 
 ``remove`` removes the runs named, or those older than AGE (``30m``, ``12h``, ``7d``,

@@ -500,7 +500,7 @@ class Run:
             why = why_it_died(log) if code > 0 else ""  # a kill says nothing in the log
             if not self.ready:
                 return f"{name} died ({how}) before the run started{why} (see {log})"
-            if name == "recorder" and "recorder.record.recover" in why:  # it said what was kept
+            if name == "recorder" and "recorder.recover" in why:  # it said what was kept
                 return f"the recorder died ({how}) at step {self.k}{why} (see {log})"
             if name == "recorder":
                 ends = (

@@ -379,7 +379,7 @@ def test_the_recovery_command_makes_a_cut_log_readable(tmp_path):
     from recorder.record import recover
 
     text = page("log.md")
-    command = re.search(r"python -m recorder\.record\.recover (runs/RUN\.mcap) --out (\S+)", text)
+    command = re.search(r"python -m recorder\.recover (runs/RUN\.mcap) --out (\S+)", text)
     assert command is not None
     log = tmp_path / "RUN.mcap"
     run_inproc(RunConfig(run_id="docs", n_agents=10, steps=400), log)

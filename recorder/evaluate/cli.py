@@ -354,7 +354,7 @@ def evaluate_path(path: Path, args: argparse.Namespace) -> Evaluation:
             f"{path}: truncated log (its writer stopped before finishing, or the file is "
             f"damaged there: {log.cut}); "
             "--partial scores the complete periods it holds, "
-            f"python -m recorder.record.recover {path} rewrites it as a complete log"
+            f"python -m recorder.recover {path} rewrites it as a complete log"
         )
     bars: list[tqdm] = []
 

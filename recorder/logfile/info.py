@@ -1,4 +1,4 @@
-"""python -m recorder.logfile.info LOG.mcap [--json]: what a run log holds, as ``mcap info`` or
+"""python -m recorder.info LOG.mcap [--json]: what a run log holds, as ``mcap info`` or
 ``ros2 bag info`` tell it.
 
 The file (size, complete or truncated), the run (its label and its configuration on one
@@ -56,7 +56,7 @@ class ChannelInfo:
 
 @dataclass(frozen=True)
 class LogInfo:
-    """What ``python -m recorder.logfile.info`` shows; ``to_dict`` is its ``--json``."""
+    """What ``python -m recorder.info`` shows; ``to_dict`` is its ``--json``."""
 
     path: str
     size: int  # bytes
@@ -309,7 +309,7 @@ def format_info(info: LogInfo) -> str:
 
 def build_parser() -> argparse.ArgumentParser:
     parser = OneLineErrors(
-        prog="python -m recorder.logfile.info",
+        prog="python -m recorder.info",
         name="info",
         description="What a run log holds: the file, the run's configuration on one line, "
         "its steps and duration, the messages by channel, the outcome, the agents lost and "
@@ -335,7 +335,3 @@ def main(argv: Sequence[str] | None = None) -> int:
     else:
         text = "\n\n".join(format_info(i) for i in infos)
     return 0 if print_quietly(text) else EXIT_BROKEN_PIPE
-
-
-if __name__ == "__main__":
-    sys.exit(main())

@@ -1,4 +1,4 @@
-"""python -m recorder.record.recover LOG.mcap [--out FIXED.mcap] [--force]: a killed log made whole.
+"""python -m recorder.recover LOG.mcap [--out FIXED.mcap] [--force]: a killed log made whole.
 
 A recorder killed before it finished its log leaves an MCAP file without its
 summary, indexes and footer, cut somewhere inside its last chunk; ``mcap``'s
@@ -141,7 +141,7 @@ def _copy(records: Iterator, target: IO[bytes]) -> None:
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(prog="python -m recorder.record.recover", description=__doc__)
+    parser = argparse.ArgumentParser(prog="python -m recorder.recover", description=__doc__)
     parser.add_argument("log", type=Path, help="the MCAP log whose writer was killed")
     parser.add_argument(
         "--out",
@@ -165,7 +165,3 @@ def main(argv: list[str] | None = None) -> int:
     state = "was complete" if scan.complete else f"was cut ({scan.cut}): its last chunk is lost"
     print(f"{args.log}: {scan.messages} messages written to {out}; the input {state}")
     return 0
-
-
-if __name__ == "__main__":
-    sys.exit(main())

@@ -37,7 +37,7 @@ def cannot_write(out: Path, exc: OSError) -> str:
     full = " (disk full)" if exc.errno == errno.ENOSPC else ""
     return (
         f"cannot write {exc.filename or out}: {exc.strerror or exc}{full}; what reached the "
-        f"disk is kept: python -m recorder.record.recover {out}"
+        f"disk is kept: python -m recorder.recover {out}"
     )
 
 

@@ -1,8 +1,8 @@
 """Video and stills of a run log.
 
-    python -m recorder.view.render LOG.mcap --out run.mp4 [--fps F] [--speed S] [--from K] [--to K]
-    python -m recorder.view.render LOG.mcap --out run.gif ...
-    python -m recorder.view.render LOG.mcap --step K --out K.png
+    python -m recorder.render LOG.mcap --out run.mp4 [--fps F] [--speed S] [--from K] [--to K]
+    python -m recorder.render LOG.mcap --out run.gif ...
+    python -m recorder.render LOG.mcap --step K --out K.png
 
 Each frame shows the desired shape under the evaluator's fit (``recorder.evaluate.metric``: the
 similarity e, theta, x_t, y_t of the period holding the frame's step where that period is
@@ -507,7 +507,7 @@ def _number(minimum: float, maximum: float, integer: bool = False) -> Callable[[
 
 def build_parser() -> argparse.ArgumentParser:
     parser = OneLineErrors(
-        prog="python -m recorder.view.render",
+        prog="python -m recorder.render",
         name="render",
         description="Animate a run log (MP4 or GIF), or draw one step of it (PNG, PDF, SVG): "
         "the desired shape under the evaluator's fit, each rover with its trail and its link "
@@ -692,7 +692,3 @@ def main(argv: Sequence[str] | None = None) -> int:
                 temp.unlink()
     print(f"render: wrote {args.out} ({what})")
     return 0
-
-
-if __name__ == "__main__":
-    sys.exit(main())

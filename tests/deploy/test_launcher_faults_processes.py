@@ -288,7 +288,7 @@ def test_a_full_disk_is_one_line_and_every_log_keeps_its_last_line(tmp_path, sma
     first = stdout.splitlines()[0]
     assert first.startswith("failed: the recorder died (exit 1) at step "), first
     assert f"cannot write {out}: No space left on device (disk full)" in first, first
-    assert f"python -m recorder.record.recover {out}" in first, first
+    assert f"python -m recorder.recover {out}" in first, first
     logs = logs_dir(out)
     last = {p.stem: p.read_text().strip().splitlines()[-1] for p in logs.glob("*.log")}
     assert "cannot write" in last["recorder"], last
@@ -297,6 +297,6 @@ def test_a_full_disk_is_one_line_and_every_log_keeps_its_last_line(tmp_path, sma
     texts = [stderr, *(p.read_text() for p in logs.glob("*.log"))]
     assert not any("Traceback" in text for text in texts), texts
     fixed = tmp_path / "fixed.mcap"
-    subprocess.run([sys.executable, "-m", "recorder.record.recover", str(out), "--out", str(fixed)],
+    subprocess.run([sys.executable, "-m", "recorder.recover", str(out), "--out", str(fixed)],
                    check=True, capture_output=True)  # fmt: skip
     assert len(read_log(fixed).states()) > 50

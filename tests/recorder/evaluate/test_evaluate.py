@@ -150,7 +150,7 @@ def test_truncated_log_is_refused_unless_partial(logs, tmp_path, capsys):
     cut = tmp_path / "cut.mcap"
     cut.write_bytes(data[: int(len(data) * 0.8)])
     assert read_log(cut).truncated
-    check_error([cut], capsys, "truncated", "--partial", "python -m recorder.record.recover")
+    check_error([cut], capsys, "truncated", "--partial", "python -m recorder.recover")
     assert main([str(cut), "--partial", "--effort", "0.2", "--no-progress"]) == 0
     out = capsys.readouterr().out
     assert "note: truncated log" in out

@@ -103,16 +103,16 @@ def test_evaluate_scores_what_can_be_scored_and_notes_the_rest(files, name, note
 
 def test_recover_writes_up_to_the_bound_or_refuses(files, tmp_path):
     status, out, err = peak(
-        ["recorder.record.recover", files["tib-frame"], "--out", tmp_path / "a"]
+        ["recorder.recover", files["tib-frame"], "--out", tmp_path / "a"]
     )
     assert status == 0 and "the input was cut (TooLarge" in out, (out, err)
-    status, out, err = peak(["recorder.record.recover", files["loop"], "--out", tmp_path / "b"])
+    status, out, err = peak(["recorder.recover", files["loop"], "--out", tmp_path / "b"])
     assert status == 2 and "symbolic links" in err and not (tmp_path / "b").exists()
 
 
 def test_render_shows_a_run_of_1e9_steps_in_its_default_length(files, tmp_path):
     out = tmp_path / "v.gif"
-    args = ["recorder.view.render", files["step-1e9"], "--out", out, "--fps", "2", "--width", "240"]
+    args = ["recorder.render", files["step-1e9"], "--out", out, "--fps", "2", "--width", "240"]
     status, stdout, err = peak([*args, "--no-progress"])
     assert status == 0, err
     assert "(41 frames, steps 0 to 1000000000, 20.5 s)" in stdout, stdout
@@ -130,10 +130,10 @@ def test_replay_cuts_a_pause_of_years_short(files):
 
 
 def test_info_tells_what_a_hostile_log_holds_or_refuses(files):
-    status, out, err = peak(["recorder.logfile.info", files["tib-frame"]])
+    status, out, err = peak(["recorder.info", files["tib-frame"]])
     assert status == 0, err
     assert "truncated (streamed from the start)" in out and "TooLarge" in out
-    status, out, _ = peak(["recorder.logfile.info", files["step-1e9"]])
+    status, out, _ = peak(["recorder.info", files["step-1e9"]])
     assert status == 0 and "steps:       0 to 1000000000 (302 states)" in out, out
-    status, _, err = peak(["recorder.logfile.info", files["loop"]])
+    status, _, err = peak(["recorder.info", files["loop"]])
     assert status == 2 and len(err.splitlines()) == 1 and "symbolic links" in err

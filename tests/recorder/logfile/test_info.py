@@ -1,4 +1,4 @@
-"""python -m recorder.logfile.info (issue 23 item 15): what a log holds, read from its summary and
+"""python -m recorder.info (issue 23 item 15): what a log holds, read from its summary and
 indexes when it has them, streamed when it is truncated; the same answers both ways."""
 
 import json

@@ -1,4 +1,4 @@
-"""python -m recorder.record.recover: a log whose recorder was killed, made a complete MCAP file."""
+"""python -m recorder.recover: a log whose recorder was killed, made a complete MCAP file."""
 
 import hashlib
 import signal
@@ -105,7 +105,7 @@ def test_not_an_mcap_file_is_one_line_and_exit_2(tmp_path):
     empty.write_bytes(b"")
     for path in (junk, empty, tmp_path / "missing.mcap", tmp_path):
         result = subprocess.run(
-            [sys.executable, "-m", "recorder.record.recover", str(path)],
+            [sys.executable, "-m", "recorder.recover", str(path)],
             capture_output=True,
             text=True,
         )

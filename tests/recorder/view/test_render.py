@@ -1,4 +1,4 @@
-"""python -m recorder.view.render on real logs: GIFs and stills, their frames and sizes, the
+"""python -m recorder.render on real logs: GIFs and stills, their frames and sizes, the
 blitted frames against full redraws, and its option errors (the MP4 writer, which starts
 ffmpeg, is tested in test_render_mp4_processes.py)."""
 

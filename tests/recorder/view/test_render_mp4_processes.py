@@ -1,4 +1,4 @@
-"""python -m recorder.view.render to MP4: imageio-ffmpeg's ffmpeg writes it, imageio reads it
+"""python -m recorder.render to MP4: imageio-ffmpeg's ffmpeg writes it, imageio reads it
 back (frame count, size, the frames' content)."""
 
 import signal
@@ -59,7 +59,7 @@ def test_ctrl_c_leaves_nothing_and_exits_130(log, tmp_path):
     """SIGINT mid-video (ffmpeg running): exit 130, no output, no temporary, no ffmpeg left."""
     out = tmp_path / "stopped.mp4"
     render = subprocess.Popen(
-        with_sigint_ignored([sys.executable, "-m", "recorder.view.render", str(log), "--out",
+        with_sigint_ignored([sys.executable, "-m", "recorder.render", str(log), "--out",
                              str(out), "--speed", "2", "--width", "240"]),
         stderr=subprocess.PIPE,
         text=True,
