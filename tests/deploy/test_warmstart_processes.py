@@ -50,8 +50,13 @@ def agents_running(out, launcher):
 
 def test_forked_agents_are_the_launchers_children_with_their_own_logs_and_restart(tmp_path):
     launcher, out = launch(tmp_path, "--steps", "2500", "--restart", "agents")
+    held = None
     try:
         found = agents_running(out, launcher)
+        # the world waits for agent 0 (well within its 10 s lease) until agent 2 is back:
+        # on an idle machine the 2500 steps are over in about 2 s, before the checks below
+        held = found["agent-0"].pid
+        os.kill(held, signal.SIGSTOP)
         parent = found["agents-parent"].pid
         for i in range(N):
             pid = found[f"agent-{i}"].pid
@@ -66,8 +71,11 @@ def test_forked_agents_are_the_launchers_children_with_their_own_logs_and_restar
             "agent-2 restarted",
         )
         assert stat(again)[1] == launcher.pid  # forked again, adopted again
+        os.kill(held, signal.SIGCONT)
         stdout, stderr = launcher.communicate(timeout=120)
     finally:
+        if held is not None and Path(f"/proc/{held}").exists():
+            os.kill(held, signal.SIGCONT)
         if launcher.poll() is None:
             launcher.kill()
             launcher.communicate()
