@@ -23,14 +23,15 @@ T = TypeVar("T")
 DEADLINE = 30.0
 
 
-# The test files that take longest, first: with -n each goes to a worker at the start,
-# rather than last to a worker that the others then wait for. The real-rover swarms are
-# paced by the wall clock (about 6 minutes, mostly asleep).
+# The test files that take longest, first: with -n (files handed out in collection order,
+# pyproject's addopts) each goes to a worker at the start, rather than last to a worker
+# that the others then wait for. The real-rover swarms are paced by the wall clock (about
+# 6 minutes, mostly asleep). Three files, one a worker of `-n 3`: each worker's second
+# file is then one of the small first files of the rest.
 LONGEST_FIRST = (
     "world/test_robots_swarm_processes.py",
     "deploy/test_isolation_processes.py",
     "deploy/test_paper_processes.py",
-    "recorder/replay/test_replay_drive_processes.py",
 )
 
 
