@@ -49,12 +49,14 @@ def agents_running(out, launcher):
 
 
 def test_forked_agents_are_the_launchers_children_with_their_own_logs_and_restart(tmp_path):
-    launcher, out = launch(tmp_path, "--steps", "2500", "--restart", "agents")
+    # 15,000 steps: the restarted agent 2 rejoins long before the end (on an idle machine
+    # 2,500 steps were over before it had opened its session)
+    launcher, out = launch(tmp_path, "--steps", "15000", "--restart", "agents")
     held = None
     try:
         found = agents_running(out, launcher)
-        # the world waits for agent 0 (well within its 10 s lease) until agent 2 is back:
-        # on an idle machine the 2500 steps are over in about 2 s, before the checks below
+        # the world waits for agent 0 (well within its 10 s lease) while the forked agents
+        # are checked and agent 2 is restarted: they must not end first
         held = found["agent-0"].pid
         os.kill(held, signal.SIGSTOP)
         parent = found["agents-parent"].pid

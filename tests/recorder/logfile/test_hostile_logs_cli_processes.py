@@ -102,9 +102,7 @@ def test_evaluate_scores_what_can_be_scored_and_notes_the_rest(files, name, note
 
 
 def test_recover_writes_up_to_the_bound_or_refuses(files, tmp_path):
-    status, out, err = peak(
-        ["recorder.recover", files["tib-frame"], "--out", tmp_path / "a"]
-    )
+    status, out, err = peak(["recorder.recover", files["tib-frame"], "--out", tmp_path / "a"])
     assert status == 0 and "the input was cut (TooLarge" in out, (out, err)
     status, out, err = peak(["recorder.recover", files["loop"], "--out", tmp_path / "b"])
     assert status == 2 and "symbolic links" in err and not (tmp_path / "b").exists()
