@@ -42,9 +42,13 @@ FULL_ARGS = {
         "3,10,30,60,100",
         "--cases",
         "lockstep,realtime,ctrl-c,callbacks",
-    )  # fmt: skip
+    ),  # fmt: skip
+    "intruder_run.py": ("stuck",),
 }
-QUICK_ARGS = {"bench_swarm.py": ("--agents", "3,10")}
+QUICK_ARGS = {
+    "bench_swarm.py": ("--agents", "3,10"),
+    "intruder_run.py": ("stuck", "--seconds", "5"),  # its MODE: a listener stuck in its callback
+}
 RATIO_LINE = re.compile(r"(\d[\d,.]*\s?x\b|\bratio\b|\bshare\b|\bvs\b|\d+%)", re.IGNORECASE)
 TIMEOUT = {"full": 1800.0, "quick": 600.0}
 
