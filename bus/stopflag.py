@@ -71,7 +71,7 @@ class StopFlag:
     ``StopFlag.current`` is the flag installed last: the waits below use it when they
     are given none, so that a node stops at once even while it waits for the world.
 
-    The signal handler takes no lock: it writes a byte to a pipe that ``wait`` selects on.
+    The signal handler takes no lock: it writes a byte to a pipe that ``wait`` polls.
     A handler that set a threading.Event could deadlock, since it runs in the main thread
     between two bytecodes, also inside that Event's own ``wait`` while its lock is held
     (an agent stopped by SIGTERM hung so, for good).
