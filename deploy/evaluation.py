@@ -6,10 +6,12 @@ at N = 30 (3 s at N = 1000), so for the summary most of the cost used to be read
 log: decoding its 3,000 states and 90,000 telemetry messages (N = 30, 3000 steps) takes
 longer than scoring three periods. So only the messages of the three periods are decoded
 (``summary_messages``: their step is read from the payload's first bytes, without decoding
-it), and an in-process run hands them over as it writes them (``SummaryTap``), the first
-period scored in a thread while the run goes on. Both give exactly the scores that
-``recorder.evaluate.metric.evaluate_log`` gives those periods of the whole log (the cases where they
-could differ, such as a missing telemetry message, fall back to decoding everything);
+it), and an in-process run hands them over as it writes them (``SummaryTap``), each
+period scored as soon as it is written (``LocalScoring`` on threads here, or
+``deploy.scorer.ScorerProcess`` in a process of its own). Both give exactly the scores
+that ``recorder.evaluate.metric.evaluate_log`` gives those periods of the whole log (the
+cases where they could differ, such as a missing telemetry message, fall back to
+decoding everything);
 ``tests/deploy/test_evaluation.py`` checks it and ``benchmarks/bench_summary.py`` measures
 what the summary adds to a run.
 """
@@ -17,6 +19,7 @@ what the summary adds to a run.
 from __future__ import annotations
 
 from collections.abc import Callable, Iterable
+from dataclasses import dataclass
 from pathlib import Path
 
 from agents.runconfig import RunConfig
@@ -94,25 +97,65 @@ def summary_messages(
     return kept, shown
 
 
+@dataclass(frozen=True)
+class Kept:
+    """What a ``SummaryTap`` kept of a run that went as planned: the messages of the
+    periods the summary shows, in file order, and those periods."""
+
+    config: RunConfig
+    messages: list[LogMessage]
+    periods: list[int]
+
+
+class LocalScoring:
+    """Scores the summary's periods in this process: each period handed over early
+    (``period``) on a daemon thread as soon as it comes (the kernels release the GIL, so
+    it runs beside the run on a second core), the rest when ``scores`` is asked for.
+    ``deploy.scorer.ScorerProcess`` does the same in a process of its own."""
+
+    def __init__(self) -> None:
+        self._early: dict[int, Background] = {}
+        self.used_early: tuple[int, ...] = ()  # the periods whose early score was used
+
+    def period(self, config: RunConfig, messages: list[LogMessage], index: int) -> None:
+        """Score period ``index`` from ``messages``, every message of its steps."""
+        self._early[index] = Background(score_early, config, messages, index, name="d(s)")
+
+    def scores(
+        self, path: Path, kept: Kept | None, stopped: Callable[[], bool] = lambda: False
+    ) -> Scores:
+        """d(s) of the periods the summary shows: from ``kept`` where it gives them
+        exactly as the whole log would, else from the log at ``path``; EvaluationSkipped
+        naming why there are none."""
+        early = {s: job.result() for s, job in self._early.items()}
+        scores, self.used_early = summary_scores(path, kept, early, stopped)
+        return scores
+
+    def close(self) -> None:
+        """Nothing to stop: the early periods are scored on daemon threads."""
+
+
 class SummaryTap:
     """Keeps, as an in-process run writes its log (``LogWriter``'s ``watch``: states, then
     each step's telemetry), the messages of the periods the summary will show if the run
-    completes, and scores the first of them in a thread as soon as its steps are all
-    written (the kernels release the GIL, so it runs beside the run on a second core)."""
+    completes, and hands each of those periods to ``scoring`` as soon as its steps are
+    all written."""
 
-    def __init__(self, config: RunConfig) -> None:
+    def __init__(self, config: RunConfig, scoring: LocalScoring | None = None) -> None:
         self.config = config
+        self.scoring = scoring if scoring is not None else LocalScoring()
         self._state, telemetry = _data_topics(config)
         self._topics = {self._state, *telemetry}
         # states 0 .. steps, none missing (checked as they come); none kept if not scored
         total = 0 if config.n_agents > MAX_EVAL_AGENTS else (config.steps + 1) // config.period
         self.periods = sorted({1, total - 1, total} - {0, -1}) if total else []
         self._wanted = _steps_of(self.periods, config.period)
-        self._first_end = self.periods[0] * config.period if self.periods else None
+        self._starts = {(s - 1) * config.period: s for s in self.periods}
+        self._ends = {s * config.period: s for s in self.periods}
+        self._marks: dict[int, int] = {}  # period -> index of its first message
         self.messages: list[LogMessage] = []
         self._next = 0  # the step of the next state, while they come in order
         self._regular = True  # every state in step order, each payload's step read
-        self.first: Background | None = None
 
     def __call__(self, topic: str, log_time: int, payload: bytes) -> None:
         if topic not in self._topics:
@@ -124,77 +167,93 @@ class SummaryTap:
         if topic == self._state:
             self._regular &= k == self._next
             self._next = k + 1
-            if k == self._first_end and self._regular:
-                # every message of the first period's steps is written: score it now
-                self.first = Background(_score_first, self.config, list(self.messages), name="d(s)")
+            ended = self._ends.get(k)
+            if ended is not None and self._regular and ended in self._marks:
+                # every message of the period's steps is written: score it now
+                batch = self.messages[self._marks[ended] :]
+                self.scoring.period(self.config, batch, ended)
+            if k in self._starts:
+                self._marks[self._starts[k]] = len(self.messages)
         if k in self._wanted:
             self.messages.append(LogMessage(topic, log_time, payload))
 
-    def usable(self) -> bool:
-        """Whether the run wrote what the tap assumed: the states of steps 0 .. the last,
-        in order, and every payload's step could be read."""
-        return bool(self.periods) and self._regular and self._next == self.config.steps + 1
-
-    def close(self) -> None:
-        """Nothing to wait for: the first period's scoring runs on a daemon thread."""
+    def kept(self) -> Kept | None:
+        """The messages kept, if the run wrote what the tap assumed: the states of steps
+        0 .. the last, in order, and every payload's step could be read; else None."""
+        usable = bool(self.periods) and self._regular and self._next == self.config.steps + 1
+        return Kept(self.config, self.messages, self.periods) if usable else None
 
 
-def _score_first(config: RunConfig, messages: list[LogMessage]):
-    """The first period's score from its messages, or None where the messages written
-    later could still change it (a step of an agent without its own telemetry)."""
+def score_early(config: RunConfig, messages: list[LogMessage], index: int):
+    """Period ``index``'s score from the messages of its steps, or None where the messages
+    of other steps could still change it (a step of a live agent without its report)."""
     from recorder.evaluate.metric import complete_periods, run_data, score_period
 
     log = RunLog(Path("(in-process)"), config, messages)
     run = run_data(log)
     periods = complete_periods(run.ks, run.positions, run.tau, config.period)
-    if not periods or periods[0].index != 1 or not _exact_phases(log, periods[0]):
+    if [p.index for p in periods] != [index] or not _exact_phases(log, periods[0]):
         return None
     return score_period(shape_from_spec(config.shape), periods[0])
 
 
 def _exact_phases(log: RunLog, period) -> bool:
-    """Whether every scored agent of ``period`` reported its phase at each of its steps, so
-    that no report outside the messages kept can be the nearest one (``RunLog.phases``)."""
-    steps = set(range(period.k0, period.k1 + 1))
-    return all(steps <= {t.k for t in log.telemetry(i)} for i in period.agents)
+    """Whether every agent reported its phase at each step of ``period`` at which its rover
+    is alive, so that no report outside the messages kept can be the nearest one
+    (``RunLog.phases``): the period's phases, and so its agents, are the whole log's."""
+    alive = {s.k: s.alive for s in log.states() if period.k0 <= s.k <= period.k1}
+    reported = [{t.k for t in log.telemetry(i)} for i in range(log.config.n_agents)]
+    for k in range(period.k0, period.k1 + 1):
+        flags = alive.get(k)
+        if any((flags is None or flags[i]) and k not in ks for i, ks in enumerate(reported)):
+            return False
+    return True
 
 
 def _chosen(periods: list) -> list:
     return [periods[j] for j in sorted({0, len(periods) - 2, len(periods) - 1} - {-1})]
 
 
-def _shown_scores(
-    log: RunLog,
-    expected: list[int] | None,
-    whole: Callable[[], RunLog],
-    first: Background | None,
-    stopped: Callable[[], bool],
-) -> list:
-    """The scores of the periods the summary shows. ``log`` holds the messages of the
-    periods ``expected`` only (None: it is the whole log); if they do not give those
-    periods exactly as the whole log would, ``whole()`` is read and scored instead.
-    ``first``: the first period's score (or None), being computed."""
-    from recorder.evaluate.metric import complete_periods, run_data, score_period
+def summary_scores(
+    path: Path,
+    kept: Kept | None,
+    early: dict[int, object],
+    stopped: Callable[[], bool] = lambda: False,
+) -> tuple[Scores, tuple[int, ...]]:
+    """(d(s) of the periods the summary shows, the periods of ``early`` used). ``kept``:
+    the messages of those periods (None: the log at ``path`` is read, and only its
+    messages of those periods decoded); if they do not give the periods exactly as the
+    whole log would, the whole log is scored. ``early``: scores already computed (None
+    where they could not be), by period. EvaluationSkipped naming why there are none."""
+    from recorder.evaluate.metric import metric_topics, score_period
 
+    if kept is not None and all(early.get(s) is not None for s in kept.periods):
+        # each scored from every message of its steps, and exact: the whole log's periods
+        _check_size(kept.config, path)
+        return _scores_of(kept.config, [early[s] for s in kept.periods]), tuple(kept.periods)
+    try:
+        if kept is not None:
+            log, expected = RunLog(Path(path), kept.config, kept.messages), kept.periods
+            _check_size(log.config, path)
+            whole = None
+        else:
+            whole = read_log(path, topics=metric_topics)
+            _check_size(whole.config, path)
+            log, expected = whole, None
+            subset = summary_messages(whole.messages, whole.config)
+            if subset is not None:
+                log = RunLog(whole.path, whole.config, subset[0], whole.truncated)
+                expected = subset[1]
+        chosen = _shown_periods(log, expected)
+        if chosen is None:
+            if whole is None:
+                whole = read_log(path, topics=metric_topics)
+            log = whole
+            chosen = _shown_periods(whole, None)
+    except RecorderError as exc:
+        raise EvaluationSkipped(f"d(s) not computed: {exc}") from exc
     config = log.config
-    run = run_data(log)
-    periods = complete_periods(run.ks, run.positions, run.tau, config.period)
-    if expected is not None:
-        found = [p for p in periods if p.index in expected]
-        if [p.index for p in found] != expected or not all(_exact_phases(log, p) for p in found):
-            log, expected = whole(), None
-            run = run_data(log)
-            periods = complete_periods(run.ks, run.positions, run.tau, config.period)
-    if not periods:
-        raise EvaluationSkipped(
-            f"d(s): no complete period (a period is {config.period} steps, 1/eta)"
-        )
-    chosen = _chosen(periods) if expected is None else found
-    early = first.result() if first is not None else None
-    if early is not None and chosen[0].index == early.period:
-        done, chosen = [early], chosen[1:]
-    else:
-        done = []
+    used = tuple(p.index for p in chosen if early.get(p.index) is not None)
     shape = shape_from_spec(config.shape)
 
     def one(period):
@@ -202,8 +261,31 @@ def _shown_scores(
             raise EvaluationSkipped("d(s): evaluation stopped")
         return score_period(shape, period)
 
-    jobs = [Background(one, period, name="d(s)") for period in chosen]  # the kernels free the GIL
-    return done + [job.result() for job in jobs]
+    # the kernels free the GIL: the periods are scored side by side
+    jobs = {p.index: Background(one, p, name="d(s)") for p in chosen if p.index not in used}
+    scores = [early[p.index] if p.index in used else jobs[p.index].result() for p in chosen]
+    return _scores_of(config, scores), used
+
+
+def _shown_periods(log: RunLog, expected: list[int] | None) -> list | None:
+    """The periods of ``log`` that the summary shows; None if ``log`` holds the messages of
+    the periods ``expected`` only and they do not give those periods as the whole log
+    would. EvaluationSkipped if there is no complete period."""
+    from recorder.evaluate.metric import complete_periods, run_data
+
+    config = log.config
+    run = run_data(log)
+    periods = complete_periods(run.ks, run.positions, run.tau, config.period)
+    if expected is not None:
+        found = [p for p in periods if p.index in expected]
+        if [p.index for p in found] != expected or not all(_exact_phases(log, p) for p in found):
+            return None
+        return found
+    if not periods:
+        raise EvaluationSkipped(
+            f"d(s): no complete period (a period is {config.period} steps, 1/eta)"
+        )
+    return _chosen(periods)
 
 
 def _all_periods(log: RunLog, progress: bool):
@@ -230,60 +312,52 @@ def quick_scores(
     note: Callable[[str], None] = print,
     stopped: Callable[[], bool] = lambda: False,
     tap: SummaryTap | None = None,
+    scoring: LocalScoring | None = None,
     progress: bool = True,
 ) -> Scores:
     """d(s) of the first and the last two complete periods (every period with ``plot``,
     which is written); EvaluationSkipped naming why there are none. ``tap``: the messages
     that an in-process run handed over as it wrote them (used if the run went as
-    planned). ``note`` says what is being done; ``progress``: a bar while every period is
-    scored."""
-    if plot is None:
-        note("d(s): scoring the first and the last two complete periods (--no-eval skips this)")
-    else:
+    planned), scored by its ``scoring``; else by ``scoring`` (default: in this process).
+    ``note`` says what is being done; ``progress``: a bar while every period is scored."""
+    kept = tap.kept() if tap is not None and plot is None else None
+    size = path.stat().st_size if path.exists() else 0
+    if plot is not None:
         note("d(s): scoring every period for the figure (--no-eval skips this)")
-    from recorder.evaluate.metric import metric_topics  # numba: only once d(s) is asked for
+    else:
+        note("d(s): scoring the first and the last two complete periods (--no-eval skips this)")
+    if kept is None and size > BIG_LOG_BYTES:
+        note(f"reading the {size / 1e6:,.0f} MB log for d(s) (--no-eval skips this)")
+    if plot is not None:
+        return _plotted(path, plot, progress)
+    if scoring is None:
+        scoring = tap.scoring if tap is not None else LocalScoring()
+    return scoring.scores(path, kept, stopped)
 
-    def read(topics=metric_topics) -> RunLog:
-        size = path.stat().st_size if path.exists() else 0
-        if size > BIG_LOG_BYTES:
-            note(f"reading the {size / 1e6:,.0f} MB log for d(s) (--no-eval skips this)")
-        return read_log(path, topics=topics)
+
+def _plotted(path: Path, plot: Path, progress: bool) -> Scores:
+    """Every period scored, drawn into ``plot`` and returned."""
+    from recorder.evaluate.plots import plot_metric  # matplotlib: only for the figure
 
     try:
-        if plot is not None:
-            from recorder.evaluate.plots import plot_metric  # matplotlib: only for the figure
-
-            log = read(None)
-            _check_size(log.config, path)
-            evaluation = _all_periods(log, progress)
-            plot_metric([evaluation], plot)
-            scores = list(evaluation.scores)
-        elif tap is not None and tap.usable():
-            log = RunLog(Path(path), tap.config, tap.messages)
-            _check_size(log.config, path)
-            scores = _shown_scores(log, tap.periods, read, tap.first, stopped)
-        else:
-            whole = read()
-            _check_size(whole.config, path)
-            log, expected = whole, None
-            subset = summary_messages(whole.messages, whole.config)
-            if subset is not None:
-                log = RunLog(whole.path, whole.config, subset[0], whole.truncated)
-                expected = subset[1]
-            scores = _shown_scores(log, expected, lambda: whole, None, stopped)
-        config = log.config
+        log = read_log(path)
+        _check_size(log.config, path)
+        evaluation = _all_periods(log, progress)
     except RecorderError as exc:
         raise EvaluationSkipped(f"d(s) not computed: {exc}") from exc
-    finally:
-        if tap is not None:
-            tap.close()
-    shape = shape_from_spec(config.shape)
+    plot_metric([evaluation], plot)
+    return _scores_of(log.config, list(evaluation.scores))
+
+
+def _scores_of(config: RunConfig, scores: list) -> Scores:
+    """The summary's record of ``scores`` (the periods with a score); EvaluationSkipped if
+    none has one."""
     scored = [s for s in scores if s.d is not None and s.transform is not None]
     if not scored:
         raise EvaluationSkipped("d(s): no period has an agent with telemetry throughout")
     return Scores(
         periods=tuple((s.period, float(s.d)) for s in scored),
-        extent=shape.size / config.eta,  # the formed shape: gamma enlarged 1/eta times
+        extent=shape_from_spec(config.shape).size / config.eta,  # gamma enlarged 1/eta times
         alpha=config.alpha,
         steps=config.steps,
         period_steps=config.period,

@@ -20,8 +20,11 @@ from deploy.summary import RunReport, outcome
 from deploy.swarm import SwarmResult, log_is_complete, log_written
 
 
-def report_swarm(args, config: RunConfig, result: SwarmResult, stop: SignalFlag) -> int:
-    """The summary of a swarm run, its exit status."""
+def report_swarm(
+    args, config: RunConfig, result: SwarmResult, stop: SignalFlag, scoring=None
+) -> int:
+    """The summary of a swarm run, its exit status (``scoring``: what scores d(s), a
+    ``deploy.scorer.ScorerProcess`` started with the run; default: this process)."""
     written = log_written(result.path)
     events = log_events(result.path, config.run_id) if written else []
     report = RunReport(
@@ -38,7 +41,7 @@ def report_swarm(args, config: RunConfig, result: SwarmResult, stop: SignalFlag)
         restarts=result.restarts,
         drops=drops(events),
     )
-    code = print_report(args, report, "", stop, config)
+    code = print_report(args, report, "", stop, config, scoring=scoring)
     if result.died and report.signal is None:
         died = {n: report_lines.describe_exit(c) for n, c in result.died.items()}
         say(f"processes that died: {died}; their output is in {result.logs}", file=sys.stderr)
@@ -48,7 +51,7 @@ def report_swarm(args, config: RunConfig, result: SwarmResult, stop: SignalFlag)
 
 
 def print_report(
-    args, report: RunReport, extra: str, stop: SignalFlag, config: RunConfig, tap=None
+    args, report: RunReport, extra: str, stop: SignalFlag, config: RunConfig, tap=None, scoring=None
 ) -> int:
     result = outcome(report)
     world = report.world or {}
@@ -76,7 +79,8 @@ def print_report(
     if report.restarts:
         say(f"restarted: {', '.join(f'{n} {c}x' for n, c in sorted(report.restarts.items()))}")
     if result.status in (0, report_lines.EXIT_LOST_AGENTS) and not args.no_eval:
-        written = evaluate(args, Path(report.log), stop, report_lines.hindrances(config), tap)
+        hindered_by = report_lines.hindrances(config)
+        written = evaluate(args, Path(report.log), stop, hindered_by, tap, scoring)
         if stop.signal is not None:
             return signal_status(stop.signal)
         if not written:
@@ -85,10 +89,11 @@ def print_report(
 
 
 def evaluate(
-    args, path: Path, stop: SignalFlag, hindered_by: tuple[str, ...] = (), tap=None
+    args, path: Path, stop: SignalFlag, hindered_by: tuple[str, ...] = (), tap=None, scoring=None
 ) -> bool:
     """Print d(s) and its note; False where the --plot figure could not be written.
-    ``tap``: a ``deploy.evaluation.SummaryTap`` that watched the run."""
+    ``tap``: a ``deploy.evaluation.SummaryTap`` that watched the run; ``scoring``: what
+    scores d(s) (``deploy.evaluation.quick_scores``)."""
     from deploy.evaluation import EvaluationSkipped, quick_scores  # numba: only when asked
 
     try:
@@ -99,6 +104,7 @@ def evaluate(
                 note=lambda text: say(text, file=sys.stderr),
                 stopped=lambda: stop.signal is not None,
                 tap=tap,
+                scoring=scoring,
                 progress=not args.no_progress,
             )
     except KeyboardInterrupt:

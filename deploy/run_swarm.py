@@ -202,6 +202,21 @@ def _main(argv: list[str] | None, stop: SignalFlag) -> int:
         how = "mutual TLS" if args.auth == "mtls" else "user/password (not encrypted)"
         keys_dir = args.secure_dir or folder / "secure"
         say(f"secure profile: {how}, access control on the world; keys: {keys_dir}")
+    with _scorer(args) as scoring:  # warm while the run goes, so d(s) is quick at its end
+        return _swarm(args, config, out, stop, scoring)
+
+
+def _scorer(args: argparse.Namespace):
+    """A ``deploy.scorer.ScorerProcess`` for the summary's d(s), if it is asked for (not
+    --no-eval, not --plot: the figure's periods are scored after the run, here)."""
+    if args.no_eval or args.plot is not None:
+        return contextlib.nullcontext(None)
+    from deploy.scorer import ScorerProcess
+
+    return ScorerProcess(note=lambda text: say(text, file=sys.stderr))
+
+
+def _swarm(args: argparse.Namespace, config, out: Path, stop: SignalFlag, scoring) -> int:
     result = run_swarm(
         config,
         out,
@@ -220,18 +235,23 @@ def _main(argv: list[str] | None, stop: SignalFlag) -> int:
         ),
         stop,
     )
-    return report_swarm(args, config, result, stop)
+    return report_swarm(args, config, result, stop, scoring)
 
 
 def _inproc(args: argparse.Namespace, config, out: Path, stop: SignalFlag) -> int:
+    with _scorer(args) as scoring:
+        return _inproc_scored(args, config, out, stop, scoring)
+
+
+def _inproc_scored(args: argparse.Namespace, config, out: Path, stop: SignalFlag, scoring) -> int:
     from deploy.inproc import run_inproc
 
     summary = None
     tap = None
-    if not args.no_eval and args.plot is None:  # the summary's periods, scored as they come
+    if scoring is not None:  # the summary's periods, scored as they come
         from deploy.evaluation import SummaryTap
 
-        tap = SummaryTap(config)
+        tap = SummaryTap(config, scoring)
     with SignalsSeen() as seen, contextlib.ExitStack() as viewing:  # run_inproc: its own flag
         try:
             # once: a second signal must not break the log's finishing

@@ -16,10 +16,12 @@ from deploy.evaluation import (
     SummaryTap,
     peek_step,
     quick_scores,
+    score_early,
     shown_periods,
     summary_messages,
 )
 from deploy.inproc import run_inproc
+from deploy.scorer import ScorerProcess
 from recorder.evaluate.metric import evaluate_log
 from recorder.logfile.log import LogWriter, read_log
 
@@ -58,16 +60,61 @@ def test_the_tap_of_an_in_process_run_gives_the_whole_logs_scores(tmp_path):
     config = _config()
     tap = SummaryTap(config)
     run_inproc(config, tmp_path / "run.mcap", watch=tap, viewing=False)
-    assert tap.usable() and tap.first is not None
+    assert tap.kept() is not None
     notes: list[str] = []
     scores = quick_scores(tmp_path / "run.mcap", tap=tap, note=notes.append)
     assert list(scores.periods) == _expected(tmp_path / "run.mcap")
-    assert tap.first.result().period == 1  # scored while the run went on
+    assert tap.scoring.used_early == (1, 3, 4)  # each scored while the run went on
     assert notes == [
         "d(s): scoring the first and the last two complete periods (--no-eval skips this)"
     ]
     file_only = quick_scores(tmp_path / "run.mcap", note=notes.append)
     assert file_only.periods == scores.periods
+
+
+def test_a_period_missing_a_report_is_scored_from_the_whole_log(tmp_path):
+    config = _config()
+    run_inproc(config, tmp_path / "run.mcap", viewing=False)
+    dropped = keys.telemetry(config.run_id, 2)
+    tap = SummaryTap(config)
+    cut = tmp_path / "cut.mcap"
+    with LogWriter(cut, config) as out:
+        for m in read_log(tmp_path / "run.mcap").messages:
+            if not (m.topic == dropped and peek_step(m.data) == 40):  # in period 1
+                out.write(m.topic, m.log_time, m.data)
+                tap(m.topic, m.log_time, m.data)
+    kept = tap.kept()
+    assert kept is not None and kept.periods == [1, 3, 4]
+    # agent 2's phase at step 40 is taken from a report of another step: not early
+    assert score_early(config, kept.messages[:100], 1) is None
+    scores = quick_scores(cut, tap=tap, note=lambda _t: None)
+    assert tap.scoring.used_early == (3, 4)
+    assert list(scores.periods) == _expected(cut)
+
+
+def test_the_scoring_process_gives_the_scores_of_this_one(tmp_path):
+    config = _config()
+    with ScorerProcess() as scorer:
+        tap = SummaryTap(config, scorer)
+        run_inproc(config, tmp_path / "run.mcap", watch=tap, viewing=False)
+        scores = quick_scores(tmp_path / "run.mcap", tap=tap, note=lambda _t: None)
+        assert scorer.used_early == (1, 3, 4)
+        assert list(scores.periods) == _expected(tmp_path / "run.mcap")
+    with ScorerProcess() as scorer:  # no tap: it reads the log
+        from_log = quick_scores(tmp_path / "run.mcap", scoring=scorer, note=lambda _t: None)
+        assert from_log == scores and scorer.used_early == ()
+
+
+def test_a_scoring_process_that_died_leaves_the_scoring_here(tmp_path):
+    config = _config(n_agents=3, steps=250)
+    run_inproc(config, tmp_path / "run.mcap", viewing=False)
+    notes: list[str] = []
+    with ScorerProcess(note=notes.append) as scorer:
+        scorer._process.kill()  # the process this test started, by its own handle
+        scorer._process.wait()
+        scores = quick_scores(tmp_path / "run.mcap", scoring=scorer, note=lambda _t: None)
+    assert list(scores.periods) == _expected(tmp_path / "run.mcap")
+    assert len(notes) == 1 and "scoring process failed" in notes[0], notes
 
 
 def test_a_log_with_a_missing_telemetry_message_is_scored_as_a_whole(tmp_path):
