@@ -131,9 +131,6 @@ class LocalScoring:
         scores, self.used_early = summary_scores(path, kept, early, stopped)
         return scores
 
-    def close(self) -> None:
-        """Nothing to stop: the early periods are scored on daemon threads."""
-
 
 class SummaryTap:
     """Keeps, as an in-process run writes its log (``LogWriter``'s ``watch``: states, then
@@ -190,7 +187,10 @@ def score_early(config: RunConfig, messages: list[LogMessage], index: int):
     from recorder.evaluate.metric import complete_periods, run_data, score_period
 
     log = RunLog(Path("(in-process)"), config, messages)
-    run = run_data(log)
+    try:
+        run = run_data(log)
+    except RecorderError:  # no state, or no agent's telemetry, among them: not this way
+        return None
     periods = complete_periods(run.ks, run.positions, run.tau, config.period)
     if [p.index for p in periods] != [index] or not _exact_phases(log, periods[0]):
         return None

@@ -85,8 +85,12 @@ def test_a_period_missing_a_report_is_scored_from_the_whole_log(tmp_path):
                 tap(m.topic, m.log_time, m.data)
     kept = tap.kept()
     assert kept is not None and kept.periods == [1, 3, 4]
+    first = [m for m in kept.messages if peek_step(m.data) < 100]
+    assert len(first) == 100 * 5 - 1
     # agent 2's phase at step 40 is taken from a report of another step: not early
-    assert score_early(config, kept.messages[:100], 1) is None
+    assert score_early(config, first, 1) is None
+    states = [m for m in first if m.topic == keys.world_state(config.run_id)]
+    assert score_early(config, states, 1) is None  # no phase at all: not early, no error
     scores = quick_scores(cut, tap=tap, note=lambda _t: None)
     assert tap.scoring.used_early == (3, 4)
     assert list(scores.periods) == _expected(cut)
