@@ -21,6 +21,7 @@ from __future__ import annotations
 from collections.abc import Callable, Iterable
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Protocol
 
 from agents.runconfig import RunConfig
 from agents.shapes import shape_from_spec
@@ -107,6 +108,19 @@ class Kept:
     periods: list[int]
 
 
+class Scoring(Protocol):
+    """What scores the summary's periods: ``LocalScoring`` here, or
+    ``deploy.scorer.ScorerProcess``."""
+
+    used_early: tuple[int, ...]  # after ``scores``: the periods whose early score it used
+
+    def period(self, config: RunConfig, messages: list[LogMessage], index: int) -> None:
+        """Score period ``index`` from ``messages``, every message of its steps."""
+
+    def scores(self, path: Path, kept: Kept | None, stopped: Callable[[], bool]) -> Scores:
+        """d(s) of the periods the summary shows."""
+
+
 class LocalScoring:
     """Scores the summary's periods in this process: each period handed over early
     (``period``) on a daemon thread as soon as it comes (the kernels release the GIL, so
@@ -138,7 +152,7 @@ class SummaryTap:
     completes, and hands each of those periods to ``scoring`` as soon as its steps are
     all written."""
 
-    def __init__(self, config: RunConfig, scoring: LocalScoring | None = None) -> None:
+    def __init__(self, config: RunConfig, scoring: Scoring | None = None) -> None:
         self.config = config
         self.scoring = scoring if scoring is not None else LocalScoring()
         self._state, telemetry = _data_topics(config)
@@ -312,7 +326,7 @@ def quick_scores(
     note: Callable[[str], None] = print,
     stopped: Callable[[], bool] = lambda: False,
     tap: SummaryTap | None = None,
-    scoring: LocalScoring | None = None,
+    scoring: Scoring | None = None,
     progress: bool = True,
 ) -> Scores:
     """d(s) of the first and the last two complete periods (every period with ``plot``,
