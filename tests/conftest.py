@@ -18,6 +18,12 @@ from typing import TypeVar
 
 T = TypeVar("T")
 
+# Bytecode caches, even where PYTHONDONTWRITEBYTECODE is set (as on the 2-core machine):
+# without them every run (and every xdist worker, and every Python process a test starts)
+# compiles the packages and pytest rewrites the asserts of every test module again, about
+# 4 s of each worker's collection. They go to the __pycache__ folders (.gitignore).
+sys.dont_write_bytecode = False
+
 #: seconds a test waits for something that takes well under a second on an idle machine
 #: (2 loaded cores shared with other test runs stretch that by up to a factor of 20)
 DEADLINE = 30.0

@@ -32,6 +32,7 @@ from recorder.view.render import (
 )
 
 STEPS = 250  # two complete periods of 100 steps and half of a third
+SHORT = 40  # under a period
 
 
 @pytest.fixture(scope="module")
@@ -41,6 +42,14 @@ def log(tmp_path_factory):
         run_id="render", n_agents=3, method=2, beta="achievement-decrease", steps=STEPS, seed=2
     )
     run_inproc(config, path)
+    return path
+
+
+@pytest.fixture(scope="module")
+def short(tmp_path_factory):
+    """A run shorter than a period (no fit, no shape): 41 states."""
+    path = tmp_path_factory.mktemp("render") / "short.mcap"
+    run_inproc(RunConfig(run_id="short", n_agents=3, steps=SHORT, seed=1), path)
     return path
 
 
@@ -69,14 +78,14 @@ def test_a_video_shows_the_whole_run_in_about_20_s_by_default():
     assert default_speed(100, 2100, 10) == 100  # the steps shown, --from to --to
 
 
-def test_the_default_every_step_and_the_frame_bound(log, tmp_path, capsys):
-    """250 steps at 5 fps: 20 s of video (101 frames) by default; --every-step is 251."""
+def test_the_default_every_step_and_the_frame_bound(short, tmp_path, capsys):
+    """40 steps at 1 fps: 20 s of video (21 frames) by default; --every-step is 41."""
     out = tmp_path / "run.gif"
-    args = [str(log), "--out", str(out), "--fps", "5", "--width", "240", "--no-progress"]
+    args = [str(short), "--out", str(out), "--fps", "1", "--width", "240", "--no-progress"]
     assert main([*args, "--effort", "0.3"]) == 0
-    assert f"wrote {out} (101 frames, steps 0 to 250, 20.2 s)" in capsys.readouterr().out
+    assert f"wrote {out} (21 frames, steps 0 to 40, 21.0 s)" in capsys.readouterr().out
     assert main([*args, "--effort", "0.3", "--every-step", "--force"]) == 0
-    assert "(251 frames, steps 0 to 250, 50.2 s)" in capsys.readouterr().out
+    assert "(41 frames, steps 0 to 40, 41.0 s)" in capsys.readouterr().out
     assert main([*args, "--every-step", "--speed", "5", "--force"]) == 2
     assert "give one of them" in capsys.readouterr().err
     assert main([*args, "--speed", "0.001", "--fps", "50", "--force"]) == 2
@@ -171,13 +180,11 @@ def test_corner_says_step_period_and_whose_fit(scene):
     assert np.allclose(curve, scene.scores[1].transform.apply(scene.gamma))
 
 
-def test_a_log_shorter_than_a_period_is_drawn_without_a_shape(tmp_path, capsys):
-    path = tmp_path / "short.mcap"
-    run_inproc(RunConfig(run_id="short", n_agents=3, steps=40, seed=1), path)
+def test_a_log_shorter_than_a_period_is_drawn_without_a_shape(short, tmp_path, capsys):
     out = tmp_path / "short.gif"
-    assert main([str(path), "--out", str(out), "--width", "240", "--no-progress"]) == 0
+    assert main([str(short), "--out", str(out), "--width", "240", "--no-progress"]) == 0
     assert "no desired shape drawn" in capsys.readouterr().err
-    assert iio.imread(out, index=None).shape[0] == 41
+    assert iio.imread(out, index=None).shape[0] == SHORT + 1
 
 
 @pytest.mark.parametrize(
