@@ -6,6 +6,7 @@ from __future__ import annotations
 import ast
 from pathlib import Path
 
+import pytest
 from conftest import LONGEST_FIRST
 
 TESTS = Path(__file__).resolve().parent
@@ -21,19 +22,26 @@ def module_marks_processes(tree: ast.Module) -> bool:
     return False
 
 
-def test_a_module_of_process_tests_is_named_for_it():
+@pytest.fixture(scope="module")
+def trees():
+    """{path: its syntax tree}, every module of the test tree parsed once."""
+    paths = sorted(TESTS.rglob("*.py"))
+    return {path: ast.parse(path.read_text(encoding="utf-8")) for path in paths}
+
+
+def test_a_module_of_process_tests_is_named_for_it(trees):
     wrong = []
     for path in sorted(TESTS.rglob("test_*.py")):
-        marked = module_marks_processes(ast.parse(path.read_text(encoding="utf-8")))
+        marked = module_marks_processes(trees[path])
         if marked != path.stem.endswith("_processes"):
             wrong.append(f"{path.relative_to(TESTS)}: marked {marked}")
     assert wrong == []
 
 
-def test_no_test_module_imports_another():
+def test_no_test_module_imports_another(trees):
     found = []
-    for path in sorted(TESTS.rglob("*.py")):
-        for node in ast.walk(ast.parse(path.read_text(encoding="utf-8"))):
+    for path, tree in trees.items():
+        for node in ast.walk(tree):
             names = []
             if isinstance(node, ast.Import):
                 names = [alias.name for alias in node.names]

@@ -40,12 +40,17 @@ def modules():
     return {module_name(p): p for layer in LAYERS for p in sorted((ROOT / layer).rglob("*.py"))}
 
 
-def test_no_package_imports_a_package_above_it():
-    found = modules()
-    assert len(found) > 80
-    for name, path in found.items():
+@pytest.fixture(scope="module")
+def imports():
+    """{module: the modules it imports}, every module of the packages parsed once."""
+    return {name: list(imported_modules(path)) for name, path in modules().items()}
+
+
+def test_no_package_imports_a_package_above_it(imports):
+    assert len(imports) > 80
+    for name, imported in imports.items():
         allowed = LAYERS[: LAYERS.index(name.split(".")[0]) + 1]
-        for module in imported_modules(path):
+        for module in imported:
             top = module.split(".")[0]
             assert top not in LAYERS or top in allowed, f"{name} imports {module}"
 
@@ -78,11 +83,10 @@ def cycles(graph):
     return found
 
 
-def test_no_import_circle_between_modules():
-    found = modules()
+def test_no_import_circle_between_modules(imports):
     graph = {
-        name: {m for m in imported_modules(path) if m in found and m != name}
-        for name, path in found.items()
+        name: {m for m in imported if m in imports and m != name}
+        for name, imported in imports.items()
     }
     assert cycles({"a": {"b"}, "b": {"c"}, "c": {"a"}, "d": {"a"}}) == [["a", "b", "c"]]
     assert cycles(graph) == []

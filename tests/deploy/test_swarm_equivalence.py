@@ -47,7 +47,7 @@ def test_an_agent_fed_the_bytes_answers_as_in_process(tmp_path, n, method, beta,
     config = RunConfig(
         run_id="t", n_agents=n, method=method, beta=beta, estimator=estimator, steps=150, seed=5
     )
-    run_inproc(config, tmp_path / "inproc.mcap")
+    run_inproc(config, tmp_path / "inproc.mcap", viewing=False)  # the run's own messages
     log = read_log(tmp_path / "inproc.mcap")
     for i in range(n):
         cmds = [m.data for m in log.on(keys.cmd("t", i))]
@@ -65,7 +65,7 @@ def test_seeded_dropout_repeats_and_spoils_the_formation(tmp_path):
     base = RunConfig(run_id="t", n_agents=3, method=1, steps=1000, seed=2)
     for name, cfg in (("a", base.replace(links=lossy)), ("b", base.replace(links=lossy)),
                       ("c", base)):  # fmt: skip
-        run_inproc(cfg, tmp_path / f"{name}.mcap")
+        run_inproc(cfg, tmp_path / f"{name}.mcap", viewing=False)
     a, b = ((tmp_path / f"{name}.mcap").read_bytes() for name in "ab")
     assert a == b
     lossy_log, clean_log = (read_log(tmp_path / f"{name}.mcap") for name in "ac")
