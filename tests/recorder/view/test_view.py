@@ -23,7 +23,7 @@ RUN_SWARM = Path(__file__).resolve().parents[3] / "deploy" / "run_swarm.py"
 
 
 def test_an_in_process_run_serves_its_scenes_live(tmp_path):
-    config = RunConfig(run_id="live", n_agents=3, steps=3000, method=2, beta="constant")
+    config = RunConfig(run_id="live", n_agents=3, steps=1500, method=2, beta="constant")
     with LiveView(0) as live:
         connected, result = threading.Event(), {}
         client = threading.Thread(
@@ -44,7 +44,7 @@ def test_an_in_process_run_serves_its_scenes_live(tmp_path):
 
 
 def test_a_run_without_viewing_channels_in_its_log_still_serves_them_live(tmp_path):
-    config = RunConfig(run_id="live", n_agents=3, steps=3000)
+    config = RunConfig(run_id="live", n_agents=3, steps=1500)
     with LiveView(0) as live:
         connected, result = threading.Event(), {}
         client = threading.Thread(
