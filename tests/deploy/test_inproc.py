@@ -22,9 +22,11 @@ from recorder.logfile.log import read_log
 from world.model import WorldModel, draw_frames, initial_positions
 
 
-def run(tmp_path, name="run.mcap", model=None, **kwargs):
+def run(tmp_path, name="run.mcap", model=None, viewing=False, **kwargs):
+    """The log of a run (by default without the viewing channels: the tests of the
+    trajectory read the run's own messages)."""
     cfg = RunConfig(run_id="t", **kwargs)
-    run_inproc(cfg, tmp_path / name, model=model)
+    run_inproc(cfg, tmp_path / name, model=model, viewing=viewing)
     return read_log(tmp_path / name)
 
 
@@ -129,7 +131,7 @@ def test_same_seed_gives_a_bit_identical_log(tmp_path):
 
 
 def test_log_layout_follows_the_spec(tmp_path):
-    log = run(tmp_path, n_agents=3, method=1, steps=10)
+    log = run(tmp_path, n_agents=3, method=1, steps=10, viewing=True)
     topics = {m.topic for m in log.messages}
     expected = {
         keys.world_state("t"),

@@ -106,7 +106,7 @@ def test_unicycle_rovers_move_within_their_limits():
 
 
 def _d10(config, path):
-    run_inproc(config, path)
+    run_inproc(config, path, viewing=False)  # d(s) is of the states
     return [s.d for s in evaluate_log(read_log(path), workers=1).scores]
 
 
