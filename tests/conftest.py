@@ -34,11 +34,30 @@ DEADLINE = 30.0
 # that the others then wait for. The real-rover swarms are paced by the wall clock (about
 # 6 minutes, mostly asleep). Three files, one a worker of `-n 3`: each worker's second
 # file is then one of the small first files of the rest.
+# After them the longest files of the fast set (-m "not processes"), so that none of them
+# is handed out last, to one worker while the others wait.
 LONGEST_FIRST = (
     "world/test_robots_swarm_processes.py",
     "deploy/test_isolation_processes.py",
     "deploy/test_paper_processes.py",
+    "recorder/view/test_render.py",
+    "deploy/test_sweep.py",
+    "deploy/test_swarm_equivalence.py",
+    "recorder/evaluate/test_evaluate.py",
+    "agents/test_examples.py",
+    "recorder/evaluate/test_evaluate_faults.py",
 )
+
+#: the README's fast set; a module of process tests (``*_processes.py``, every test in it
+#: marked: tests/test_layout.py) then has nothing to give, and is not even imported
+FAST_SET = "not processes"
+
+
+def pytest_ignore_collect(collection_path: Path, config) -> bool | None:
+    """With ``-m "not processes"``, skip the process modules' import (about a second of
+    each worker's collection: cryptography, imageio, their helpers)."""
+    fast = " ".join(str(config.getoption("markexpr") or "").split()) == FAST_SET
+    return True if fast and collection_path.name.endswith("_processes.py") else None
 
 
 def pytest_collection_modifyitems(items: list) -> None:

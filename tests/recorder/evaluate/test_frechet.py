@@ -4,7 +4,6 @@ import math
 
 import numpy as np
 import pytest
-from scipy.optimize import minimize
 
 from recorder.errors import CurveError
 from recorder.evaluate.frechet import (
@@ -157,6 +156,8 @@ def test_compiled_nelder_mead_takes_scipys_path(noise):
     Small noise keeps the pruned band narrow; large noise makes it most of the table,
     where the full sweep takes over.
     """
+    from scipy.optimize import minimize  # here: nothing else of the tests needs scipy
+
     rng = np.random.default_rng(2)
     t = np.linspace(0, 1, 60, endpoint=False)
     g = np.stack(
