@@ -306,7 +306,8 @@ def run_sweep(
     try:
         if todo:
             with tempfile.TemporaryDirectory(prefix="sweep-") as workdir:
-                warm(workdir)  # numba's kernels compiled once, before the workers load them
+                if workers > 1:  # numba's kernels compiled once, before the workers load them
+                    warm(workdir)
                 bus = out / BUS_RUNS
                 if any(c.bus for c in todo):
                     bus.mkdir(exist_ok=True)
