@@ -12,7 +12,7 @@ runs, and the 1-minute load average before each run: on a machine whose load exc
 cores the wall clock is mostly noise, the CPU seconds less so. Bar: the fast set under
 20 s of wall time on a 2-core machine.
 
-``--against REV``: REV's committed files (``git archive``) unpacked into a temporary
+``--against REV``: a clone of this repository at REV (its committed files) in a temporary
 folder, the evaluator's kernels compiled there (``python -m recorder.evaluate.warm``, as
 the install does), and each command run there and here in turn, the order alternating,
 with the same interpreter (``python -m`` finds the packages of the folder it runs in);
@@ -28,7 +28,6 @@ import resource
 import statistics
 import subprocess
 import sys
-import tarfile
 import tempfile
 import time
 from pathlib import Path
@@ -60,13 +59,12 @@ def timed(cmd: list[str], cwd: Path) -> tuple[float, float, float]:
 
 
 def checkout(rev: str, folder: Path) -> Path:
-    """REV's committed files in ``folder``, its kernels compiled; the folder."""
-    archive = folder / "rev.tar"
-    subprocess.run(["git", "archive", "--format=tar", "-o", str(archive), rev], cwd=ROOT,
-                   check=True)  # fmt: skip
+    """A clone of this repository at REV in ``folder`` (some tests read its commit), its
+    kernels compiled; the clone's folder."""
     tree = folder / "tree"
-    with tarfile.open(archive) as tar:
-        tar.extractall(tree, filter="data")
+    subprocess.run(["git", "clone", "-q", "--shared", "--no-checkout", str(ROOT), str(tree)],
+                   check=True)  # fmt: skip
+    subprocess.run(["git", "-C", str(tree), "checkout", "-q", "--detach", rev], check=True)
     found = subprocess.run(
         [sys.executable, "-c", "import world; print(world.__file__)"],
         cwd=tree, capture_output=True, text=True, check=True,

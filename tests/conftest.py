@@ -32,10 +32,9 @@ DEADLINE = 30.0
 # The test files that take longest, first: with -n (files handed out in collection order,
 # pyproject's addopts) each goes to a worker at the start, rather than last to a worker
 # that the others then wait for. The real-rover swarms are paced by the wall clock (about
-# 6 minutes, mostly asleep). Three files, one a worker of `-n 3`: each worker's second
-# file is then one of the small first files of the rest.
-# After them the longest files of the fast set (-m "not processes"), so that none of them
-# is handed out last, to one worker while the others wait.
+# 6 minutes, mostly asleep). Three files, one a worker of `-n 3`. After them the longest
+# files of the fast set (-m "not processes", where the three are not there), so that none
+# of those is handed out last, to one worker while the others wait.
 LONGEST_FIRST = (
     "world/test_robots_swarm_processes.py",
     "deploy/test_isolation_processes.py",
