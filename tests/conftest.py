@@ -18,6 +18,12 @@ from typing import TypeVar
 
 T = TypeVar("T")
 
+# Bytecode caches, even where PYTHONDONTWRITEBYTECODE is set (as on the 2-core machine):
+# without them every run (and every xdist worker, and every Python process a test starts)
+# compiles the packages and pytest rewrites the asserts of every test module again, about
+# 4 s of each worker's collection. They go to the __pycache__ folders (.gitignore).
+sys.dont_write_bytecode = False
+
 #: seconds a test waits for something that takes well under a second on an idle machine
 #: (2 loaded cores shared with other test runs stretch that by up to a factor of 20)
 DEADLINE = 30.0
@@ -26,13 +32,31 @@ DEADLINE = 30.0
 # The test files that take longest, first: with -n (files handed out in collection order,
 # pyproject's addopts) each goes to a worker at the start, rather than last to a worker
 # that the others then wait for. The real-rover swarms are paced by the wall clock (about
-# 6 minutes, mostly asleep). Three files, one a worker of `-n 3`: each worker's second
-# file is then one of the small first files of the rest.
+# 6 minutes, mostly asleep). Three files, one a worker of `-n 3`. After them the longest
+# files of the fast set (-m "not processes", where the three are not there), so that none
+# of those is handed out last, to one worker while the others wait.
 LONGEST_FIRST = (
     "world/test_robots_swarm_processes.py",
     "deploy/test_isolation_processes.py",
     "deploy/test_paper_processes.py",
+    "recorder/view/test_render.py",
+    "deploy/test_sweep.py",
+    "deploy/test_swarm_equivalence.py",
+    "recorder/evaluate/test_evaluate.py",
+    "agents/test_examples.py",
+    "recorder/evaluate/test_evaluate_faults.py",
 )
+
+#: the README's fast set; a module of process tests (``*_processes.py``, every test in it
+#: marked: tests/test_layout.py) then has nothing to give, and is not even imported
+FAST_SET = "not processes"
+
+
+def pytest_ignore_collect(collection_path: Path, config) -> bool | None:
+    """With ``-m "not processes"``, skip the process modules' import (about a second of
+    each worker's collection: cryptography, imageio, their helpers)."""
+    fast = " ".join(str(config.getoption("markexpr") or "").split()) == FAST_SET
+    return True if fast and collection_path.name.endswith("_processes.py") else None
 
 
 def pytest_collection_modifyitems(items: list) -> None:
