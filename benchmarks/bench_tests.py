@@ -121,8 +121,9 @@ def main(argv: list[str] | None = None) -> int:
             if base:
                 print(f"{label}, {'wall' if i == 0 else 'CPU'}: {args.against} / here = "
                       f"{base[i] / medians[(name, 'here')][i]:.2f}x")  # fmt: skip
-    verdict = "under" if fast < BAR else "NOT under"
-    print(f"the fast set: {fast:.1f} s, {verdict} the {BAR:g} s bar ({os.cpu_count()} cores)")
+    verdict = "ok" if fast < BAR else "SLOW"
+    print(f"the fast set: {fast:.1f} s ({verdict}: the bar is {BAR:g} s on 2 cores; "
+          f"{os.cpu_count()} here)")  # fmt: skip
     return 1 if args.strict and fast >= BAR else 0
 
 

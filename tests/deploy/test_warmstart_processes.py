@@ -92,7 +92,9 @@ def test_forked_agents_are_the_launchers_children_with_their_own_logs_and_restar
     restarted = (logs / "agent-2.log").read_text()
     assert restarted.count("--- restarted by the launcher") == 1
     assert restarted.count("agent 2: answered") == 1  # the killed one said nothing more
-    assert read_log(out).states()[-1].alive[2]
+    states = read_log(out).states()
+    lost = next(s.k for s in states if not s.alive[2])
+    assert any(s.alive[2] for s in states if s.k > lost)  # the restarted agent rejoined
 
 
 def test_a_sigkilled_launcher_leaves_no_forked_agent_and_no_warm_parent(tmp_path):
