@@ -32,7 +32,7 @@ import tempfile
 import time
 from pathlib import Path
 
-from results import record
+from results import ENV, record
 
 ROOT = Path(__file__).resolve().parents[1]
 BAR = 20.0  # seconds of wall time for the fast set (2 cores)
@@ -50,7 +50,8 @@ def timed(cmd: list[str], cwd: Path) -> tuple[float, float, float]:
     exit status and the end of its output if it fails."""
     load = os.getloadavg()[0]
     cpu0, start = _children_cpu(), time.perf_counter()
-    done = subprocess.run(cmd, cwd=cwd, capture_output=True, text=True)
+    tests_env = {k: v for k, v in os.environ.items() if k != ENV}  # their figures are not ours
+    done = subprocess.run(cmd, cwd=cwd, capture_output=True, text=True, env=tests_env)
     wall, cpu = time.perf_counter() - start, _children_cpu() - cpu0
     if done.returncode != 0:
         said = (done.stdout.strip() + "\n" + done.stderr.strip()).strip()[-1500:]

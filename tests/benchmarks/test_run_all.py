@@ -48,6 +48,7 @@ def test_quick_arguments_follow_what_a_script_accepts(tmp_path):
 
 def test_a_recorded_figure_gets_its_ratio_and_lands_in_the_page(tmp_path, monkeypatch):
     results, run_all = load("results"), load("run_all")
+    monkeypatch.delenv("BENCH_FIGURES", raising=False)  # as under run_all's bench_tests
     results.record("nothing", 1.0, "s")  # no BENCH_FIGURES: nothing happens, no error
     figures = tmp_path / "f.jsonl"
     monkeypatch.setenv("BENCH_FIGURES", str(figures))
