@@ -51,12 +51,16 @@ class ScorerProcess:
         self.used_early: tuple[int, ...] = ()
         root = str(Path(__file__).resolve().parents[1])  # this code, wherever it is run from
         path = os.pathsep.join(p for p in (root, os.environ.get("PYTHONPATH")) if p)
-        self._process: subprocess.Popen | None = subprocess.Popen(
-            [sys.executable, "-m", "deploy.scorer"],
-            stdin=subprocess.PIPE,
-            stdout=subprocess.PIPE,
-            env={**os.environ, "PYTHONPATH": path},
-        )
+        self._gone = "it was closed"  # why there is no process, once there is none
+        try:
+            self._process: subprocess.Popen | None = subprocess.Popen(
+                [sys.executable, "-m", "deploy.scorer"],
+                stdin=subprocess.PIPE,
+                stdout=subprocess.PIPE,
+                env={**os.environ, "PYTHONPATH": path},
+            )
+        except OSError as exc:  # no process to be had (too many open files, say)
+            self._process, self._gone = None, f"it could not start: {exc.strerror}"
 
     def __enter__(self) -> ScorerProcess:
         return self
@@ -127,7 +131,7 @@ class ScorerProcess:
 
     def _ended(self) -> str:
         if self._process is None:
-            return "it was closed"
+            return self._gone
         return f"it exited with status {self._process.wait()} without a reply"
 
 

@@ -5,6 +5,7 @@ bit."""
 
 from __future__ import annotations
 
+import sys
 from pathlib import Path
 
 import pytest
@@ -151,3 +152,14 @@ def test_short_runs(tmp_path, steps):
     run_inproc(config, tmp_path / "run.mcap", watch=tap, viewing=False)
     scores = quick_scores(tmp_path / "run.mcap", tap=tap, note=lambda _t: None)
     assert list(scores.periods) == _expected(tmp_path / "run.mcap")
+
+
+def test_a_scoring_process_that_cannot_start_leaves_the_scoring_here(tmp_path, monkeypatch):
+    config = _config(n_agents=3, steps=250)
+    run_inproc(config, tmp_path / "run.mcap", viewing=False)
+    monkeypatch.setattr(sys, "executable", str(tmp_path / "no-such-python"))
+    notes: list[str] = []
+    with ScorerProcess(note=notes.append) as scorer:
+        scores = quick_scores(tmp_path / "run.mcap", scoring=scorer, note=lambda _t: None)
+    assert list(scores.periods) == _expected(tmp_path / "run.mcap")
+    assert len(notes) == 1 and "it could not start: No such file" in notes[0], notes
