@@ -38,7 +38,8 @@ from deploy.summary import Scores
 from recorder.logfile.log import LogMessage
 
 POLL_SECONDS = 0.1  # how often a wait for the reply looks at the stop flag
-CLOSE_SECONDS = 2.0  # how long ``close`` waits for the process to end before it kills it
+CLOSE_SECONDS = 0.5  # how long ``close`` waits for the process to end before it kills it
+# (it ends at once when idle; busy scoring, it holds nothing that a kill would lose)
 
 
 class ScorerProcess:
