@@ -19,7 +19,6 @@ from __future__ import annotations
 
 import argparse
 import os
-import resource
 import subprocess
 import sys
 import tempfile
@@ -27,6 +26,7 @@ import time
 from pathlib import Path
 
 import numpy as np
+from results import children_cpu
 
 from agents.runconfig import RunConfig
 from deploy.inproc import run_inproc
@@ -37,7 +37,7 @@ BAR_SECONDS = 60.0
 
 def end_to_end(log: Path, out: Path, *extra: str) -> tuple[float, float]:
     """(wall seconds, CPU seconds of the render and its ffmpeg)."""
-    before = resource.getrusage(resource.RUSAGE_CHILDREN)
+    before = children_cpu()
     start = time.perf_counter()
     subprocess.run(
         [sys.executable, "-m", "recorder.render", str(log), "--out", str(out), "--fps", "20",
@@ -45,9 +45,7 @@ def end_to_end(log: Path, out: Path, *extra: str) -> tuple[float, float]:
         check=True,
     )  # fmt: skip
     wall = time.perf_counter() - start
-    after = resource.getrusage(resource.RUSAGE_CHILDREN)
-    cpu = after.ru_utime - before.ru_utime + after.ru_stime - before.ru_stime
-    return wall, cpu
+    return wall, children_cpu() - before
 
 
 def frame_ms(log: Path, steps: int, frames: int = 100) -> tuple[float, float]:

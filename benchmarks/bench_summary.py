@@ -24,7 +24,6 @@ from __future__ import annotations
 
 import argparse
 import os
-import resource
 import statistics
 import subprocess
 import sys
@@ -32,7 +31,7 @@ import tempfile
 import time
 from pathlib import Path
 
-from results import record
+from results import children_cpu, record
 
 ROOT = Path(__file__).resolve().parents[1]
 BARS = {"inproc": 1.25, "swarm": 1.10, "first": 1.5}
@@ -48,19 +47,14 @@ def timed_cpu(
 ) -> tuple[float, float]:
     """(wall, CPU) seconds of ``cmd`` and every process it waited for; RuntimeError naming
     its exit status and stderr if it fails."""
-    cpu0 = _children_cpu()
+    cpu0 = children_cpu()
     start = time.perf_counter()
     done = subprocess.run(cmd, cwd=cwd, capture_output=True, text=True, env=env)
     seconds = time.perf_counter() - start
     if done.returncode != 0:
         said = (done.stdout.strip() + "\n" + done.stderr.strip()).strip()[-800:]
         raise RuntimeError(f"{' '.join(cmd[1:])}: exit {done.returncode}: {said}")
-    return seconds, _children_cpu() - cpu0
-
-
-def _children_cpu() -> float:
-    usage = resource.getrusage(resource.RUSAGE_CHILDREN)
-    return usage.ru_utime + usage.ru_stime
+    return seconds, children_cpu() - cpu0
 
 
 def run_cmd(folder: Path, name: str, inproc: bool, steps: int, evaluate: bool) -> list[str]:

@@ -24,7 +24,6 @@ from __future__ import annotations
 
 import argparse
 import os
-import resource
 import statistics
 import subprocess
 import sys
@@ -32,7 +31,7 @@ import tempfile
 import time
 from pathlib import Path
 
-from results import ENV, record
+from results import ENV, children_cpu, record
 
 ROOT = Path(__file__).resolve().parents[1]
 BAR = 20.0  # seconds of wall time for the fast set (2 cores)
@@ -40,19 +39,14 @@ BASE = [sys.executable, "-m", "pytest", "-q", "-p", "no:cacheprovider", "-m", "n
 COMMANDS = {"fast": [*BASE, "-n", "auto"], "collect": [*BASE, "--collect-only"]}
 
 
-def _children_cpu() -> float:
-    usage = resource.getrusage(resource.RUSAGE_CHILDREN)
-    return usage.ru_utime + usage.ru_stime
-
-
 def timed(cmd: list[str], cwd: Path) -> tuple[float, float, float]:
     """(wall, CPU seconds, load before) of ``cmd`` in ``cwd``; RuntimeError naming its
     exit status and the end of its output if it fails."""
     load = os.getloadavg()[0]
-    cpu0, start = _children_cpu(), time.perf_counter()
+    cpu0, start = children_cpu(), time.perf_counter()
     tests_env = {k: v for k, v in os.environ.items() if k != ENV}  # their figures are not ours
     done = subprocess.run(cmd, cwd=cwd, capture_output=True, text=True, env=tests_env)
-    wall, cpu = time.perf_counter() - start, _children_cpu() - cpu0
+    wall, cpu = time.perf_counter() - start, children_cpu() - cpu0
     if done.returncode != 0:
         said = (done.stdout.strip() + "\n" + done.stderr.strip()).strip()[-1500:]
         raise RuntimeError(f"{' '.join(cmd[2:])} in {cwd}: exit {done.returncode}:\n{said}")

@@ -1,4 +1,5 @@
-"""How a benchmark script hands a figure to ``benchmarks/run_all.py``.
+"""How a benchmark script hands a figure to ``benchmarks/run_all.py``, and the CPU seconds
+that its subprocesses used (``children_cpu``).
 
     from results import record
     record("evaluator, one period", 0.004, "s", baseline="paper-style GA",
@@ -15,6 +16,7 @@ from __future__ import annotations
 import json
 import math
 import os
+import resource
 
 ENV = "BENCH_FIGURES"
 
@@ -46,3 +48,10 @@ def record(
     }
     with open(path, "a", encoding="utf-8") as f:
         f.write(json.dumps(line) + "\n")
+
+
+def children_cpu() -> float:
+    """CPU seconds (user + system) of every child process waited for so far, and of theirs
+    that they waited for: the difference around a ``subprocess.run`` is its CPU time."""
+    usage = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return usage.ru_utime + usage.ru_stime

@@ -21,7 +21,6 @@ import argparse
 import json
 import os
 import re
-import resource
 import subprocess
 import sys
 import tempfile
@@ -29,6 +28,8 @@ import time
 from dataclasses import dataclass, field
 from datetime import UTC, datetime
 from pathlib import Path
+
+from results import children_cpu
 
 from deploy.reproduce_paper import commit, machine
 
@@ -93,11 +94,6 @@ def arguments(path: Path, quick: bool) -> list[str]:
     return list(FULL_ARGS.get(path.name, ()))
 
 
-def _children_cpu() -> float:
-    usage = resource.getrusage(resource.RUSAGE_CHILDREN)
-    return usage.ru_utime + usage.ru_stime
-
-
 def run_script(path: Path, quick: bool) -> ScriptRun:
     source = path.read_text(encoding="utf-8")
     run = ScriptRun(path.name, summary_line(source), arguments(path, quick))
@@ -105,7 +101,7 @@ def run_script(path: Path, quick: bool) -> ScriptRun:
         figures = Path(tmp) / "figures.jsonl"
         env = {**os.environ, "BENCH_FIGURES": str(figures)}
         run.load = os.getloadavg()[0]
-        cpu0, wall0 = _children_cpu(), time.perf_counter()
+        cpu0, wall0 = children_cpu(), time.perf_counter()
         try:
             done = subprocess.run(
                 [sys.executable, str(path), *run.args],
@@ -117,7 +113,7 @@ def run_script(path: Path, quick: bool) -> ScriptRun:
             run.output = _text(exc.stdout)
             run.errors = _text(exc.stderr) + f"\n(timed out after {exc.timeout:.0f} s)"
         run.wall = time.perf_counter() - wall0
-        run.cpu = _children_cpu() - cpu0
+        run.cpu = children_cpu() - cpu0
         if figures.exists():
             for line in figures.read_text(encoding="utf-8").splitlines():
                 try:
