@@ -335,11 +335,11 @@ def quick_scores(
     planned), scored by its ``scoring``; else by ``scoring`` (default: in this process).
     ``note`` says what is being done; ``progress``: a bar while every period is scored."""
     kept = tap.kept() if tap is not None and plot is None else None
-    size = path.stat().st_size if path.exists() else 0
+    shown = "the first and the last two complete periods"
     if plot is not None:
-        note("d(s): scoring every period for the figure (--no-eval skips this)")
-    else:
-        note("d(s): scoring the first and the last two complete periods (--no-eval skips this)")
+        shown = "every period for the figure"
+    note(f"d(s): scoring {shown} (--no-eval skips this)")
+    size = path.stat().st_size if path.exists() else 0
     if kept is None and size > BIG_LOG_BYTES:
         note(f"reading the {size / 1e6:,.0f} MB log for d(s) (--no-eval skips this)")
     if plot is not None:
