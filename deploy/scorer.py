@@ -15,8 +15,14 @@ computed by the same code: a process that cannot start or fails leaves the scori
 Requests and replies are pickled tuples (both ends are this module, of one installation):
 
 - ``("period", config, messages, index)``: score period ``index`` from ``messages``; no reply.
-- ``("scores", path, kept)``: reply ``("scores", Scores, used_early)``, ``("skipped", why)``
-  (``EvaluationSkipped``) or ``("failed", what)``.
+- ``("scores", path, kept, handed)``: reply ``("scores", Scores, used_early)``,
+  ``("skipped", why)`` (``EvaluationSkipped``) or ``("failed", what)``. ``kept`` holds only
+  the messages after the first ``handed``, which the periods handed over were: the process
+  puts them back in front (they are not pickled twice as the run ends).
+
+At the end of its input the process leaves at once (``os._exit``): it has written its
+last reply, and the interpreter's teardown with numba loaded takes about 0.5 s, which the
+launcher would wait for.
 """
 
 from __future__ import annotations
@@ -29,7 +35,7 @@ import subprocess
 import sys
 from collections.abc import Callable
 from pathlib import Path
-from typing import BinaryIO
+from typing import BinaryIO, NoReturn
 
 from agents.runconfig import RunConfig
 from bus.stopflag import Background
@@ -50,6 +56,7 @@ class ScorerProcess:
     def __init__(self, note: Callable[[str], None] = print) -> None:
         self._note = note
         self.used_early: tuple[int, ...] = ()
+        self._handed = 0  # messages handed over with the periods, which the process keeps
         root = str(Path(__file__).resolve().parents[1])  # this code, wherever it is run from
         path = os.pathsep.join(p for p in (root, os.environ.get("PYTHONPATH")) if p)
         self._gone = "it was closed"  # why there is no process, once there is none
@@ -58,6 +65,7 @@ class ScorerProcess:
                 [sys.executable, "-m", "deploy.scorer"],
                 stdin=subprocess.PIPE,
                 stdout=subprocess.PIPE,
+                cwd=root,  # ``-m`` looks in the working directory first: not a user's deploy/
                 env={**os.environ, "PYTHONPATH": path},
             )
         except OSError as exc:  # no process to be had (too many open files, say)
@@ -71,13 +79,17 @@ class ScorerProcess:
 
     def period(self, config: RunConfig, messages: list[LogMessage], index: int) -> None:
         """Hand period ``index``'s messages over; it is scored at once."""
-        self._send(("period", config, messages, index))
+        if self._send(("period", config, messages, index)):
+            self._handed += len(messages)
 
     def scores(
         self, path: Path, kept: Kept | None, stopped: Callable[[], bool] = lambda: False
     ) -> Scores:
         """The process's reply: ``LocalScoring.scores``, with the periods handed over."""
-        if not self._send(("scores", Path(path).resolve(), kept)):
+        rest = kept
+        if kept is not None:  # the tap's messages begin with the periods handed over
+            rest = Kept(kept.config, kept.messages[self._handed :], kept.periods)
+        if not self._send(("scores", Path(path).resolve(), rest, self._handed)):
             what = self._ended()
         else:
             reply = self._reply(stopped)
@@ -139,6 +151,7 @@ class ScorerProcess:
 def serve(requests: BinaryIO, replies: BinaryIO) -> int:
     """Answer the requests until the input ends (module doc)."""
     scoring = LocalScoring()
+    handed: list[LogMessage] = []  # every message of the periods handed over, in order
     while True:
         try:
             request = pickle.load(requests)
@@ -146,8 +159,14 @@ def serve(requests: BinaryIO, replies: BinaryIO) -> int:
             return 0
         if request[0] == "period":
             scoring.period(*request[1:])
+            handed.extend(request[2])
             continue
-        path, kept = request[1:]
+        path, kept, count = request[1:]
+        if kept is not None:
+            # what the launcher kept: what it handed over, then the rest (if the counts
+            # differ, something was lost on the way: the log is read instead)
+            messages = [*handed, *kept.messages] if count == len(handed) else None
+            kept = None if messages is None else Kept(kept.config, messages, kept.periods)
         try:
             reply = ("scores", scoring.scores(path, kept), scoring.used_early)
         except EvaluationSkipped as exc:
@@ -164,14 +183,17 @@ def _warm() -> None:
     compile_kernels()  # loads them from numba's cache: the first period does not wait
 
 
-def main() -> int:
+def main() -> NoReturn:
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # a Ctrl-C is the launcher's to handle
     replies = os.fdopen(os.dup(sys.stdout.fileno()), "wb")
     os.dup2(sys.stderr.fileno(), sys.stdout.fileno())  # a stray print cannot spoil a reply
     Background(_warm, name="warm")
     with replies:
-        return serve(sys.stdin.buffer, replies)
+        status = serve(sys.stdin.buffer, replies)
+    sys.stdout.flush()
+    sys.stderr.flush()
+    os._exit(status)  # the last reply is written; no teardown to wait for (module doc)
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    main()
