@@ -16,6 +16,9 @@ is mostly noise.
 in a fresh process, then again; the ratio first / second. Bar: at most 1.5. Beside it, the
 first evaluation with an empty numba cache (``NUMBA_CACHE_DIR``): what it cost before the
 install compiled the kernels.
+``--against REV`` (inproc and swarm): each pair also run with a clone of this repository at
+REV (its committed files, run with ``PYTHONPATH`` set to it), the pairs of REV and of this
+checkout taking turns, so that both meet the same load; the median of each.
 A missed bar is a figure (a loaded machine misses it now and then): the exit status is 1
 only if a run fails, or with --strict.
 """
@@ -31,7 +34,7 @@ import tempfile
 import time
 from pathlib import Path
 
-from results import children_cpu, record
+from results import checkout, children_cpu, record
 
 ROOT = Path(__file__).resolve().parents[1]
 BARS = {"inproc": 1.25, "swarm": 1.10, "first": 1.5}
@@ -57,32 +60,48 @@ def timed_cpu(
     return seconds, children_cpu() - cpu0
 
 
-def run_cmd(folder: Path, name: str, inproc: bool, steps: int, evaluate: bool) -> list[str]:
-    cmd = [sys.executable, str(ROOT / "deploy" / "run_swarm.py"), "--agents", "30"]
+def run_cmd(
+    folder: Path, name: str, inproc: bool, steps: int, evaluate: bool, root: Path = ROOT
+) -> list[str]:
+    cmd = [sys.executable, str(root / "deploy" / "run_swarm.py"), "--agents", "30"]
     cmd += ["--steps", str(steps), "--method", "2", "--beta", "achievement-decrease"]
     cmd += ["--no-progress", "--out", str(folder / f"{name}.mcap")]
     return cmd + (["--inproc"] if inproc else []) + ([] if evaluate else ["--no-eval"])
 
 
-def summary_cost(case: str, folder: Path, steps: int, pairs: int) -> float:
-    """The median ratio (with d(s)) / (--no-eval) over ``pairs`` back-to-back pairs."""
+def summary_cost(case: str, folder: Path, steps: int, pairs: int, roots: dict[str, Path]) -> float:
+    """The median ratio (with d(s)) / (--no-eval) over ``pairs`` back-to-back pairs, here
+    (``roots["here"]``) and in each other checkout of ``roots``, taking turns; here's."""
     inproc = case == "inproc"
-    timed(run_cmd(folder, f"{case}-warm", inproc, 300, True))  # numba's cache in place
-    ratios, cpu_ratios = [], []
+    ratios: dict[str, list[float]] = {where: [] for where in roots}
+    cpu_ratios: dict[str, list[float]] = {where: [] for where in roots}
+    tags = {where: n for n, where in enumerate(roots)}  # in the logs' names
+    for where, root in roots.items():  # numba's cache in place
+        warm = run_cmd(folder, f"{case}-warm-{tags[where]}", inproc, 300, True, root)
+        timed(warm, env=_env(root), cwd=root)
     print(f"{case}: N = 30, {steps} steps, Method 2, whole process; load {os.getloadavg()[0]:.1f}")
     for j in range(pairs):
         order = (True, False) if j % 2 == 0 else (False, True)
-        took = {
-            e: timed_cpu(run_cmd(folder, f"{case}-{j}-{int(e)}", inproc, steps, e)) for e in order
-        }
-        ratios.append(took[True][0] / took[False][0])
-        cpu_ratios.append(took[True][1] / took[False][1])
-        print(
-            f"  pair {j + 1}: {took[True][0]:.2f} s with d(s), {took[False][0]:.2f} s without: "
-            f"{ratios[-1]:.2f}x; CPU {took[True][1]:.2f} s against {took[False][1]:.2f} s: "
-            f"{cpu_ratios[-1]:.2f}x (load {os.getloadavg()[0]:.1f})"
-        )
-    ratio = statistics.median(ratios)
+        places = list(roots.items()) if j % 2 == 0 else list(roots.items())[::-1]
+        for where, root in places:
+            took = {
+                e: timed_cpu(
+                    run_cmd(folder, f"{case}-{tags[where]}-{j}-{int(e)}", inproc, steps, e, root),
+                    _env(root),
+                    root,
+                )
+                for e in order
+            }
+            ratios[where].append(took[True][0] / took[False][0])
+            cpu_ratios[where].append(took[True][1] / took[False][1])
+            label = "" if len(roots) == 1 else f" {where}"
+            print(
+                f"  pair {j + 1}{label}: {took[True][0]:.2f} s with d(s), {took[False][0]:.2f} s "
+                f"without: {ratios[where][-1]:.2f}x; CPU {took[True][1]:.2f} s against "
+                f"{took[False][1]:.2f} s: {cpu_ratios[where][-1]:.2f}x "
+                f"(load {os.getloadavg()[0]:.1f})"
+            )
+    ratio = statistics.median(ratios["here"])
     record(
         f"{case} run with d(s), N = 30, {steps} steps",
         ratio,
@@ -90,13 +109,24 @@ def summary_cost(case: str, folder: Path, steps: int, pairs: int) -> float:
         baseline="the bar",
         baseline_value=BARS[case],
     )
+    for where in roots:
+        if where != "here":
+            print(
+                f"  {where}: median {statistics.median(ratios[where]):.2f}x; CPU time "
+                f"{statistics.median(cpu_ratios[where]):.2f}x"
+            )
     verdict = "ok" if ratio <= BARS[case] else "SLOW"
     print(
         f"  median {ratio:.2f}x ({verdict}: the bar is {BARS[case]:.2f}x); CPU time "
-        f"{statistics.median(cpu_ratios):.2f}x (what the wall-clock ratio tends to on an "
-        "idle machine, less what the thread overlaps)"
+        f"{statistics.median(cpu_ratios['here']):.2f}x (what the wall-clock ratio tends to on "
+        "an idle machine, less what the thread overlaps)"
     )
     return ratio
+
+
+def _env(root: Path) -> dict[str, str] | None:
+    """Another checkout's packages for its launcher and every process it starts."""
+    return None if root == ROOT else {**os.environ, "PYTHONPATH": str(root)}
 
 
 def first_evaluation(folder: Path) -> float:
@@ -163,6 +193,7 @@ def main(argv: list[str] | None = None) -> int:
         "--cases", default=None, help="inproc, swarm, first (default: all; --quick: inproc,swarm)"
     )
     parser.add_argument("--strict", action="store_true", help="exit 1 when a bar is missed")
+    parser.add_argument("--against", metavar="REV", help="inproc, swarm: also at REV, in turns")
     args = parser.parse_args(argv)
     default = "inproc,swarm" if args.quick else "inproc,swarm,first"
     cases = [c for c in (args.cases or default).split(",") if c]
@@ -174,14 +205,17 @@ def main(argv: list[str] | None = None) -> int:
     with tempfile.TemporaryDirectory(prefix="bench-summary-") as tmp:
         folder = Path(tmp)
         try:
+            roots = {"here": ROOT}
+            if args.against:
+                roots[args.against] = checkout(args.against, folder)
             for case in cases:
                 if case == "first":
                     ratio = first_evaluation(folder)
                 else:
-                    ratio = summary_cost(case, folder, steps, pairs)
+                    ratio = summary_cost(case, folder, steps, pairs, roots)
                 if ratio > BARS[case]:
                     missed.append(case)
-        except RuntimeError as exc:
+        except (RuntimeError, subprocess.CalledProcessError) as exc:
             print(f"failed: {exc}", file=sys.stderr)
             return 1
     if missed and not args.strict:

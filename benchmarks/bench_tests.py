@@ -31,7 +31,7 @@ import tempfile
 import time
 from pathlib import Path
 
-from results import ENV, children_cpu, record
+from results import ENV, checkout, children_cpu, record
 
 ROOT = Path(__file__).resolve().parents[1]
 BAR = 20.0  # seconds of wall time for the fast set (2 cores)
@@ -51,25 +51,6 @@ def timed(cmd: list[str], cwd: Path) -> tuple[float, float, float]:
         said = (done.stdout.strip() + "\n" + done.stderr.strip()).strip()[-1500:]
         raise RuntimeError(f"{' '.join(cmd[2:])} in {cwd}: exit {done.returncode}:\n{said}")
     return wall, cpu, load
-
-
-def checkout(rev: str, folder: Path) -> Path:
-    """A clone of this repository at REV in ``folder`` (some tests read its commit), its
-    kernels compiled; the clone's folder."""
-    tree = folder / "tree"
-    subprocess.run(["git", "clone", "-q", "--shared", "--no-checkout", str(ROOT), str(tree)],
-                   check=True)  # fmt: skip
-    subprocess.run(["git", "-C", str(tree), "checkout", "-q", "--detach", rev], check=True)
-    found = subprocess.run(
-        [sys.executable, "-c", "import world; print(world.__file__)"],
-        cwd=tree, capture_output=True, text=True, check=True,
-    ).stdout.strip()  # fmt: skip
-    if not Path(found).resolve().is_relative_to(tree.resolve()):
-        raise RuntimeError(f"in the copy of {rev}, world imports from {found}, not the copy")
-    print(f"{rev}: compiling the evaluator's kernels in {tree} ...", flush=True)
-    subprocess.run([sys.executable, "-m", "recorder.evaluate.warm"], cwd=tree, check=True,
-                   capture_output=True)  # fmt: skip
-    return tree
 
 
 def show(name: str, where: str, rows: list[tuple[float, float, float]]) -> tuple[float, float]:

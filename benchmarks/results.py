@@ -17,6 +17,9 @@ import json
 import math
 import os
 import resource
+import subprocess
+import sys
+from pathlib import Path
 
 ENV = "BENCH_FIGURES"
 
@@ -55,3 +58,26 @@ def children_cpu() -> float:
     that they waited for: the difference around a ``subprocess.run`` is its CPU time."""
     usage = resource.getrusage(resource.RUSAGE_CHILDREN)
     return usage.ru_utime + usage.ru_stime
+
+
+def checkout(rev: str, folder: Path) -> Path:
+    """A clone of this repository at REV in ``folder`` (its committed files; some tests
+    read its commit), the evaluator's kernels compiled there as the install does (where
+    REV has ``recorder.evaluate.warm``); the clone's folder. ``python -m`` run in it, or a
+    script run with ``PYTHONPATH`` set to it, imports its packages, not this checkout's."""
+    root = Path(__file__).resolve().parents[1]
+    tree = folder / "tree"
+    subprocess.run(["git", "clone", "-q", "--shared", "--no-checkout", str(root), str(tree)],
+                   check=True)  # fmt: skip
+    subprocess.run(["git", "-C", str(tree), "checkout", "-q", "--detach", rev], check=True)
+    found = subprocess.run(
+        [sys.executable, "-c", "import world; print(world.__file__)"],
+        cwd=tree, capture_output=True, text=True, check=True,
+    ).stdout.strip()  # fmt: skip
+    if not Path(found).resolve().is_relative_to(tree.resolve()):
+        raise RuntimeError(f"in the copy of {rev}, world imports from {found}, not the copy")
+    if (tree / "recorder" / "evaluate" / "warm.py").exists():  # older trees: on first use
+        print(f"{rev}: compiling the evaluator's kernels in {tree} ...", flush=True)
+        subprocess.run([sys.executable, "-m", "recorder.evaluate.warm"], cwd=tree, check=True,
+                       capture_output=True)  # fmt: skip
+    return tree
