@@ -63,9 +63,6 @@ class FastWriter:
         self._metadata_indexes: list[MetadataIndex] = []
         self._chunk = bytearray()
         self._chunk_messages: dict[int, list[tuple[int, int]]] = {}
-        self._chunk_start_time = 0
-        self._chunk_end_time = 0
-        self._chunk_count_messages = 0
         self._message_count = 0
         self._start_time = 0
         self._end_time = 0
@@ -144,27 +141,12 @@ class FastWriter:
     def add_message(
         self, channel_id: int, log_time: int, data: bytes, publish_time: int, sequence: int = 0
     ) -> None:
-        if self._message_count == 0:
-            self._start_time = log_time
-        elif log_time < self._start_time:
-            self._start_time = log_time
-        if log_time > self._end_time:
-            self._end_time = log_time
-        self._channel_counts[channel_id] = self._channel_counts.get(channel_id, 0) + 1
-        self._message_count += 1
-
-        if self._chunk_count_messages == 0:
-            self._chunk_start_time = log_time
-        elif log_time < self._chunk_start_time:
-            self._chunk_start_time = log_time
-        if log_time > self._chunk_end_time:
-            self._chunk_end_time = log_time
+        # the times and counts are read from the chunk's message indexes as it is finished
         chunk = self._chunk
         index = self._chunk_messages.get(channel_id)
         if index is None:
             index = self._chunk_messages[channel_id] = []
         index.append((log_time, len(chunk)))
-        self._chunk_count_messages += 1
         chunk += _MESSAGE_HEADER.pack(
             Opcode.MESSAGE,
             _MESSAGE_FIXED + len(data),
@@ -181,17 +163,34 @@ class FastWriter:
         if len(self._chunk) > self._chunk_size:
             self._finish_chunk()
 
+    def _count_chunk(self) -> tuple[int, int]:
+        """The chunk's (start, end) time, its messages counted into the statistics, as the
+        reference counts each message as it comes (a start time the least, an end time the
+        greatest and at least 0)."""
+        indexes = self._chunk_messages.values()
+        start = min(min(records)[0] for records in indexes)
+        end = max(0, *(max(records)[0] for records in indexes))
+        if self._message_count == 0 or start < self._start_time:
+            self._start_time = start
+        self._end_time = max(self._end_time, end)
+        counts = self._channel_counts
+        for channel_id, records in self._chunk_messages.items():
+            counts[channel_id] = counts.get(channel_id, 0) + len(records)
+            self._message_count += len(records)
+        return start, end
+
     def _finish_chunk(self) -> None:
-        if self._chunk_count_messages == 0:
+        if not self._chunk_messages:
             return
+        start_time, end_time = self._count_chunk()
         self._chunk_count += 1
         data = bytes(self._chunk)
         compressed = zstandard.compress(data)
         chunk = Chunk(
             compression="zstd",
             data=compressed,
-            message_start_time=self._chunk_start_time,
-            message_end_time=self._chunk_end_time,
+            message_start_time=start_time,
+            message_end_time=end_time,
             uncompressed_crc=zlib.crc32(data),
             uncompressed_size=len(data),
         )
@@ -219,8 +218,6 @@ class FastWriter:
         self._chunk_indexes.append(chunk_index)
         self._chunk = bytearray()
         self._chunk_messages = {}
-        self._chunk_start_time = self._chunk_end_time = 0
-        self._chunk_count_messages = 0
 
     def flush(self) -> None:
         """Finish the chunk in progress and push everything to the stream."""
