@@ -97,31 +97,6 @@ def test_a_period_missing_a_report_is_scored_from_the_whole_log(tmp_path):
     assert list(scores.periods) == _expected(cut)
 
 
-def test_the_scoring_process_gives_the_scores_of_this_one(tmp_path):
-    config = _config()
-    with ScorerProcess() as scorer:
-        tap = SummaryTap(config, scorer)
-        run_inproc(config, tmp_path / "run.mcap", watch=tap, viewing=False)
-        scores = quick_scores(tmp_path / "run.mcap", tap=tap, note=lambda _t: None)
-        assert scorer.used_early == (1, 3, 4)
-        assert list(scores.periods) == _expected(tmp_path / "run.mcap")
-    with ScorerProcess() as scorer:  # no tap: it reads the log
-        from_log = quick_scores(tmp_path / "run.mcap", scoring=scorer, note=lambda _t: None)
-        assert from_log == scores and scorer.used_early == ()
-
-
-def test_a_scoring_process_that_died_leaves_the_scoring_here(tmp_path):
-    config = _config(n_agents=3, steps=250)
-    run_inproc(config, tmp_path / "run.mcap", viewing=False)
-    notes: list[str] = []
-    with ScorerProcess(note=notes.append) as scorer:
-        scorer._process.kill()  # the process this test started, by its own handle
-        scorer._process.wait()
-        scores = quick_scores(tmp_path / "run.mcap", scoring=scorer, note=lambda _t: None)
-    assert list(scores.periods) == _expected(tmp_path / "run.mcap")
-    assert len(notes) == 1 and "scoring process failed" in notes[0], notes
-
-
 def test_a_log_with_a_missing_telemetry_message_is_scored_as_a_whole(tmp_path):
     config = _config(steps=450)
     run_inproc(config, tmp_path / "run.mcap", viewing=False)

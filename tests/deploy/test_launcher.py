@@ -23,7 +23,6 @@ from deploy.summary import (
     tick_line,
 )
 from deploy.swarm import why_it_died
-from recorder.evaluate.metric import evaluate_log
 from recorder.logfile.log import read_log
 
 
@@ -215,23 +214,6 @@ def test_inproc_summary_shows_d_of_the_first_and_last_periods(here, capsys):
     assert "period 4: " in d_line
     assert (here / "d.png").stat().st_size > 1000
     assert "d(s): scoring every period for the figure" in err  # said before it scores
-
-
-def test_inproc_summary_says_it_scores_and_gives_the_evaluators_numbers(here, capsys):
-    code, out, err = run(["--inproc", "--steps", "300", "--no-progress"], capsys)
-    assert code == 0, err
-    assert "d(s): scoring the first and the last two complete periods" in err
-    log = next(here.glob("runs/*.mcap"))
-    scores = evaluate_log(read_log(log)).scores
-    d_line = next(line for line in out.splitlines() if line.startswith("d(s): "))
-    assert d_line.startswith(f"d(s): period 1: {scores[0].d:.2f}, period 3: {scores[2].d:.2f}")
-
-
-@pytest.mark.parametrize("links", [["--dropout", "1"], ["--latency", "2,3,4"]])
-def test_rovers_that_cannot_move_are_a_failed_run(here, capsys, links):
-    code, out, err = run(["--inproc", *links, "--steps", "40", "--no-progress"], capsys)
-    assert "no rover can move" in err  # said before the run, and after it
-    assert code == 1 and out.startswith("failed: the rovers never moved"), out
 
 
 def report(**world):

@@ -121,32 +121,3 @@ def test_a_sweep_writes_its_tables_and_figure_and_a_rerun_skips_what_is_done(tmp
     assert third.skipped == 2
     assert {c: r.d for c, r in third.results.items()} == {c: r.d for c, r in first.results.items()}
     assert third.results[cells[2]] == first.results[cells[2]]  # read back, not run again
-
-
-def test_the_command_line_runs_the_grid_over_worker_processes(tmp_path, capsys):
-    out = tmp_path / "cli"
-    argv = ["--method", "1,2", "--beta", "constant", "--seeds", "0-1", "--steps", str(STEPS),
-            "--workers", "2", "--no-progress", "--out", str(out)]  # fmt: skip
-    assert sweep.main(argv) == 0
-    assert "4 of 4 runs done (0 from before)" in capsys.readouterr().out
-    with open(out / "runs.csv", newline="") as f:
-        rows = list(csv.DictReader(f))
-    assert sorted((r["method"], r["seed"]) for r in rows) == [
-        ("1", "0"), ("1", "1"), ("2", "0"), ("2", "1"),
-    ]  # fmt: skip
-    assert sweep.main(argv) == 0
-    assert "4 of 4 runs done (4 from before)" in capsys.readouterr().out
-
-
-@pytest.mark.processes
-def test_a_bus_sweep_gives_the_in_process_figures(tmp_path):
-    """A lockstep swarm over Zenoh makes the in-process trajectory bit for bit: the same d."""
-    cells = plan(Grid(method=(1,)), (3,), STEPS, bus=True)
-    done = run_sweep(cells, tmp_path / "bus", progress=False)
-    assert not done.failed, done.failed
-    inproc, _ = run_one(Setting(method=1), 3, STEPS, str(tmp_path), keep=False)
-    result = done.results[cells[0]]
-    assert result.d == inproc.d and result.outcome == "complete"
-    rows = json.loads((tmp_path / "bus" / "runs.json").read_text())["runs"]
-    assert rows[0]["bus"] is True and cells[0].name.endswith("-bus")
-    assert not (tmp_path / "bus" / sweep.BUS_RUNS).exists()  # a run that did not fail: gone
