@@ -9,6 +9,7 @@ import pytest
 from agents.examples.constant_bearing import equilibrium_radius
 from agents.plugin import controller_spec, load_plugin
 from agents.runconfig import RunConfig
+from bus import keys
 from deploy.inproc import run_inproc
 from recorder.logfile.log import read_log
 
@@ -21,7 +22,7 @@ def run(tmp_path, ref, n, steps, seed, **params):
     out = tmp_path / f"{seed}.mcap"
     summary = run_inproc(config, out, viewing=False)
     assert "controller_errors" not in summary.summary
-    ks, pos = read_log(out).positions()
+    ks, pos = read_log(out, topics=lambda c: {keys.world_state(c.run_id)}).positions()
     return ks, pos
 
 
@@ -36,7 +37,8 @@ def polygon(x):
 
 @pytest.mark.parametrize("n, seed", [(4, 1), (5, 2), (7, 3)])
 def test_rotated_pursuit_forms_a_regular_polygon_of_constant_radius(tmp_path, n, seed):
-    ks, pos = run(tmp_path, "agents.examples.rotated_pursuit", n, 1500, seed, gain=0.1)
+    # regular from step 39, 69 and 113: 600 steps hold it for 200 steps well after that
+    ks, pos = run(tmp_path, "agents.examples.rotated_pursuit", n, 600, seed, gain=0.1)
     start = polygon(pos[0])
     assert start[1] > 0.05  # a random start is no polygon
     late, last = polygon(pos[-200]), polygon(pos[-1])
@@ -48,7 +50,8 @@ def test_rotated_pursuit_forms_a_regular_polygon_of_constant_radius(tmp_path, n,
 
 @pytest.mark.parametrize("n, seed", [(3, 4), (5, 5), (8, 6)])
 def test_constant_bearing_settles_on_its_equilibrium_circle(tmp_path, n, seed):
-    ks, pos = run(tmp_path, "agents.examples.constant_bearing", n, 2000, seed, speed=0.5)
+    # within these bounds from step 465, 715 and 718 on
+    ks, pos = run(tmp_path, "agents.examples.constant_bearing", n, 1200, seed, speed=0.5)
     assert polygon(pos[0])[1] > 0.05
     radius, spread, gap_spread, ratio = polygon(pos[-1])
     assert radius == pytest.approx(equilibrium_radius(0.5, 0.05), rel=1e-2)
