@@ -278,6 +278,7 @@ class Frames:
             handles=handles, loc="outside lower center", ncols=2, fontsize="small", frameon=False
         )
         self._background = None
+        self._frozen = False
 
     def update(self, k: int) -> None:
         """Set the moving artists to step k."""
@@ -337,7 +338,7 @@ class Frames:
             return
         if self._background is None or self._background[0] != self.period_line.get_text():
             if self._background is None:
-                self.freeze_layout()
+                self.freeze_layout()  # once: render_video has laid the figure out already
                 for artist in self.moving:
                     artist.set_animated(True)
             self.canvas.draw()
@@ -349,7 +350,11 @@ class Frames:
 
     def freeze_layout(self) -> None:
         """Lay the figure out once (so that blitted and full frames agree), and put the
-        step's line where the title's first line is."""
+        step's line where the title's first line is; again, it does nothing (a full draw
+        of the figure is a tenth of a second)."""
+        if self._frozen:
+            return
+        self._frozen = True
         self.canvas.draw()
         self.figure.set_layout_engine("none")
         self.corner.set_transform(self.period_line.get_transform())
