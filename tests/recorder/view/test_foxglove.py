@@ -101,11 +101,11 @@ def test_every_viewing_channel_decodes_with_its_schema(method2_log):
                 d = pos[k, i] - pos[k - 1, i]
                 assert math.cos(heading - math.atan2(d[1], d[0])) == pytest.approx(1.0)
             # the trail: samples of the last lap, then its last stretch to the rover
-            lap = pos[max(0, k - 100) : k + 1, i]
-            samples = np.array([(p.x, p.y) for p in trail.points])
+            lap = set(map(tuple, pos[max(0, k - 100) : k + 1, i].tolist()))
+            samples = [(p.x, p.y) for p in trail.points]
             assert 1 <= len(samples) <= TRAIL_POINTS + 1
-            assert all(np.any(np.all(lap == p, axis=1)) for p in samples)
-            assert [(p.x, p.y) for p in tail.points] == [tuple(samples[-1]), tuple(pos[k, i])]
+            assert all(p in lap for p in samples)
+            assert [(p.x, p.y) for p in tail.points] == [samples[-1], tuple(pos[k, i])]
             # the link runs to the predecessor i + 1
             j = (i + 1) % N
             assert [(p.x, p.y) for p in link.points] == [tuple(pos[k, i]), tuple(pos[k, j])]
