@@ -15,7 +15,7 @@ from agents.runconfig import RunConfig
 from agents.shapes import builtin_shape
 from bus import keys
 from bus.links import LinkTable
-from bus.messages import Command, Event, Sensor
+from bus.messages import Command, Event, Sensor, WorldState
 from deploy.inproc import run_inproc
 from deploy.run_swarm import main as run_swarm_main
 from recorder.logfile.log import read_log
@@ -258,13 +258,17 @@ def test_the_log_ends_with_the_run_summary_and_its_link_counts(tmp_path):
 def test_ctrl_c_ends_the_log_cleanly_and_marks_the_summary(tmp_path):
     cfg = RunConfig(run_id="t", n_agents=3, steps=10**7)
     before = signal.getsignal(signal.SIGINT)  # Python's, or SIG_IGN in a background job
-    timer = threading.Timer(0.5, os.kill, (os.getpid(), signal.SIGINT))
-    timer.start()
-    try:
-        summary = run_inproc(cfg, tmp_path / "a.mcap")
-    finally:
-        timer.cancel()
-    assert summary.interrupted and 0 < summary.steps < 10**7
+    state = keys.world_state("t")
+    sent: list[threading.Timer] = []
+
+    def ctrl_c_after_step_100(topic, _log_time, data):  # from another thread, at any moment
+        if topic == state and not sent and WorldState.decode(data).k == 100:
+            sent.append(threading.Timer(0.0, os.kill, (os.getpid(), signal.SIGINT)))
+            sent[0].start()
+
+    summary = run_inproc(cfg, tmp_path / "a.mcap", watch=ctrl_c_after_step_100)
+    sent[0].join()
+    assert summary.interrupted and 100 <= summary.steps < 10**7
     assert summary.summary["outcome"] == "stopped"
     log = read_log(tmp_path / "a.mcap")
     assert len(log.states()) == summary.steps + 1

@@ -4,6 +4,8 @@ the SceneUpdate messages with the schema the server advertises."""
 
 from __future__ import annotations
 
+import os
+import signal
 import subprocess
 import sys
 import threading
@@ -22,18 +24,33 @@ from recorder.view.live import LiveView, ViewError, check_view_port
 RUN_SWARM = Path(__file__).resolve().parents[3] / "deploy" / "run_swarm.py"
 
 
-def test_an_in_process_run_serves_its_scenes_live(tmp_path):
-    config = RunConfig(run_id="live", n_agents=3, steps=1500, method=2, beta="constant")
+def served(config, out, count, **kwargs):
+    """The first ``count`` scenes a client got of a run of ``config`` served live, which
+    is stopped (Ctrl-C, as a user would) once the client has them or has given up (60 s):
+    a run as long as the client needs, on a fast machine or a busy one."""
     with LiveView(0) as live:
         connected, result = threading.Event(), {}
         client = threading.Thread(
-            target=lambda: result.setdefault("got", scenes(live.url, 5, 60, connected))
+            target=lambda: result.setdefault("got", scenes(live.url, count, 60, connected))
         )
         client.start()
         assert connected.wait(30), "the client did not connect"
-        run_inproc(config, tmp_path / "live.mcap", live=live)
+        stopping = []
+
+        def stop_when_served(*_message):
+            if not stopping and not client.is_alive():
+                stopping.append(True)
+                os.kill(os.getpid(), signal.SIGINT)  # this process: run_inproc's flag
+
+        summary = run_inproc(config, out, live=live, watch=stop_when_served, **kwargs)
         client.join(60)
-    got = result["got"]
+    assert summary.interrupted, "the run ended before the client had its scenes"
+    return result["got"]
+
+
+def test_an_in_process_run_serves_its_scenes_live(tmp_path):
+    config = RunConfig(run_id="live", n_agents=3, steps=10**6, method=2, beta="constant")
+    got = served(config, tmp_path / "live.mcap", 5)
     assert len(got) == 5
     check_increasing(got, 3)
     # what was served is what the log holds, step for step
@@ -44,18 +61,10 @@ def test_an_in_process_run_serves_its_scenes_live(tmp_path):
 
 
 def test_a_run_without_viewing_channels_in_its_log_still_serves_them_live(tmp_path):
-    config = RunConfig(run_id="live", n_agents=3, steps=1500)
-    with LiveView(0) as live:
-        connected, result = threading.Event(), {}
-        client = threading.Thread(
-            target=lambda: result.setdefault("got", scenes(live.url, 3, 60, connected))
-        )
-        client.start()
-        assert connected.wait(30), "the client did not connect"
-        run_inproc(config, tmp_path / "live.mcap", live=live, viewing=False)
-        client.join(60)
-    check_increasing(result["got"], 3)
-    assert len(result["got"]) == 3
+    config = RunConfig(run_id="live", n_agents=3, steps=10**6)
+    got = served(config, tmp_path / "live.mcap", 3, viewing=False)
+    check_increasing(got, 3)
+    assert len(got) == 3
     topics = {m.topic for m in read_log(tmp_path / "live.mcap").messages}
     assert not topics & {SCENE_TOPIC, "/events", "/metrics"} and topics
 
