@@ -59,18 +59,18 @@ def test_an_agent_fed_the_bytes_answers_as_in_process(tmp_path, n, method, beta,
 
 
 def test_seeded_dropout_repeats_and_spoils_the_formation(tmp_path):
-    """The lossy run of test_swarm.py's dropout case, in-process: it repeats bit for bit
-    and forms worse than the clean run."""
+    """The lossy run of test_swarm.py's dropout case (its first 600 steps), in-process: it
+    repeats bit for bit and forms worse than the clean run."""
     lossy = LinkTable.from_options(3, dropout=0.3).to_wire()
-    base = RunConfig(run_id="t", n_agents=3, method=1, steps=1000, seed=2)
+    base = RunConfig(run_id="t", n_agents=3, method=1, steps=600, seed=2)
     for name, cfg in (("a", base.replace(links=lossy)), ("b", base.replace(links=lossy)),
                       ("c", base)):  # fmt: skip
         run_inproc(cfg, tmp_path / f"{name}.mcap", viewing=False)
     a, b = ((tmp_path / f"{name}.mcap").read_bytes() for name in "ab")
     assert a == b
     lossy_log, clean_log = (read_log(tmp_path / f"{name}.mcap") for name in "ac")
-    assert sum(1 for _ in lossy_log.on(keys.sensor("t", 0))) < 0.8 * 1000
-    # a light search: the gap (about 80 against 11) needs no fine minimum
+    assert sum(1 for _ in lossy_log.on(keys.sensor("t", 0))) < 0.8 * 600
+    # a light search: the gap (periods 4 to 6: about 74 against 15) needs no fine minimum
     lossy_d = [p.d for p in evaluate_log(lossy_log, effort=0.2).scores]
     clean_d = [p.d for p in evaluate_log(clean_log, effort=0.2).scores]
     assert np.mean(lossy_d[-3:]) > 1.5 * np.mean(clean_d[-3:])

@@ -20,7 +20,8 @@ KEYS = ["period", "d", "e", "theta", "x_t", "y_t"]
 
 @pytest.fixture(scope="module")
 def logs(tmp_path_factory):
-    """Two real 300-step runs (three periods each) and one of 1000 steps."""
+    """Two real 300-step runs (three periods each) and one of 1000 steps (the run's own
+    messages: test_metric.py scores a log with the viewing channels)."""
     root = tmp_path_factory.mktemp("logs")
     out = {}
     for name, cfg in {
@@ -29,7 +30,7 @@ def logs(tmp_path_factory):
         "long": dict(method=1, steps=1000, seed=1),
     }.items():
         out[name] = root / f"{name}.mcap"
-        run_inproc(RunConfig(run_id=name, n_agents=3, **cfg), out[name])
+        run_inproc(RunConfig(run_id=name, n_agents=3, **cfg), out[name], viewing=False)
     return out
 
 

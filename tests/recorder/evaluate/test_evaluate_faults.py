@@ -35,9 +35,10 @@ STATE = keys.world_state(RUN)
 
 @pytest.fixture(scope="module")
 def base(tmp_path_factory):
-    """A real 300-step run of 3 agents (three periods)."""
+    """A real 300-step run of 3 agents (three periods), its own messages (no viewing
+    channels: each fault's log is a copy of it)."""
     path = tmp_path_factory.mktemp("base") / "base.mcap"
-    run_inproc(RunConfig(run_id=RUN, n_agents=3, steps=300, seed=3), path)
+    run_inproc(RunConfig(run_id=RUN, n_agents=3, steps=300, seed=3), path, viewing=False)
     return path
 
 

@@ -124,14 +124,14 @@ def test_phases_fill_dropped_steps_from_the_phase_clock(tmp_path):
         seed=4,
         links=LinkTable.from_options(3, dropout=0.4).to_wire(),
     )
-    run_inproc(cfg, tmp_path / "gap.mcap")
+    run_inproc(cfg, tmp_path / "gap.mcap", viewing=False)
     log = read_log(tmp_path / "gap.mcap")
     ks, _ = log.positions()
     reported = {t.k for t in log.telemetry(1)}
     assert len(reported) < 150  # readings were dropped
     tau = log.phases(ks[:-1])
     ideal = RunConfig(run_id="ideal", n_agents=3, steps=200)
-    run_inproc(ideal, tmp_path / "ideal.mcap")
+    run_inproc(ideal, tmp_path / "ideal.mcap", viewing=False)
     full = read_log(tmp_path / "ideal.mcap").phases(ks[:-1])
     assert np.all(np.isfinite(tau))
     assert np.allclose(tau, full, atol=1e-9)  # the clock is the same with or without readings

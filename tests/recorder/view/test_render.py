@@ -41,7 +41,7 @@ def log(tmp_path_factory):
     config = RunConfig(
         run_id="render", n_agents=3, method=2, beta="achievement-decrease", steps=STEPS, seed=2
     )
-    run_inproc(config, path)
+    run_inproc(config, path, viewing=False)  # render reads the run's own messages
     return path
 
 
@@ -49,7 +49,7 @@ def log(tmp_path_factory):
 def short(tmp_path_factory):
     """A run shorter than a period (no fit, no shape): 41 states."""
     path = tmp_path_factory.mktemp("render") / "short.mcap"
-    run_inproc(RunConfig(run_id="short", n_agents=3, steps=SHORT, seed=1), path)
+    run_inproc(RunConfig(run_id="short", n_agents=3, steps=SHORT, seed=1), path, viewing=False)
     return path
 
 
