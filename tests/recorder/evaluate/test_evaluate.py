@@ -48,14 +48,12 @@ def test_prints_a_table_of_every_period(logs, capsys):
 
 def test_json_and_csv_hold_the_periods(logs, tmp_path, capsys):
     js, cs = tmp_path / "d.json", tmp_path / "d.csv"
-    assert (
-        main([str(logs["m1"]), "--json", str(js), "--csv", str(cs), "--per-agent", "--no-progress"])
-        == 0
-    )
+    argv = ["--json", str(js), "--csv", str(cs), "--per-agent", "--effort", "0.2"]
+    assert main([str(logs["m1"]), *argv, "--no-progress"]) == 0
     records = json.loads(js.read_text())
     assert [r["period"] for r in records] == [1, 2, 3]
     assert all(list(r)[:6] == KEYS for r in records)
-    expected = evaluate_log(read_log(logs["m1"])).scores
+    expected = evaluate_log(read_log(logs["m1"]), effort=0.2).scores
     assert [r["d"] for r in records] == [s.d for s in expected]
     assert [r["e"] for r in records] == [s.transform.e for s in expected]
     rows = list(csv.DictReader(cs.open()))
@@ -97,7 +95,8 @@ def test_several_logs_are_labelled_by_their_configuration(logs, tmp_path, capsys
 
 
 def test_resample_and_per_agent(logs, capsys):
-    assert main([str(logs["m1"]), "--resample", "3", "--per-agent", "--no-progress"]) == 0
+    argv = ["--resample", "3", "--per-agent", "--effort", "0.2", "--no-progress"]
+    assert main([str(logs["m1"]), *argv]) == 0
     out = capsys.readouterr().out
     assert "resample 3" in out and "per agent" in out
 

@@ -138,7 +138,8 @@ def test_from_to_and_slow_motion(log, tmp_path):
 
 def test_still_has_its_size_and_the_rovers_in_their_colours(log, scene, tmp_path):
     out = tmp_path / "k.png"
-    assert main([str(log), "--step", "200", "--out", str(out), "--width", "640"]) == 0
+    args = ["--step", "200", "--out", str(out), "--width", "640", "--effort", "0.3"]
+    assert main([str(log), *args]) == 0
     image = iio.imread(out)
     assert image.shape[:2] == (512, 640)
     # each rover's dot is drawn at its position in its agent's colour (the same layout
@@ -239,7 +240,8 @@ def test_the_input_log_is_never_written_over(log, tmp_path, capsys):
 def test_force_writes_over_an_existing_output(log, tmp_path):
     out = tmp_path / "k.png"
     out.write_bytes(b"old")
-    assert main([str(log), "--step", "0", "--out", str(out), "--width", "240", "--force"]) == 0
+    args = ["--step", "0", "--out", str(out), "--width", "240", "--force", "--effort", "0.3"]
+    assert main([str(log), *args]) == 0
     assert iio.imread(out).shape[:2] == (192, 240)
 
 
