@@ -20,8 +20,9 @@ S = fps: one frame a step, which at the default dt = 0.05 s and 20 fps is the em
 time's own pace. A video of more than MAX_FRAMES frames is refused before anything is
 drawn.
 
-Frames are drawn by blitting: the axes, labels, colour bar and legend are drawn once, and
-each frame restores that background and draws only the moving artists (updated in place).
+Frames are drawn by blitting: the axes, labels, colour bar and legend are drawn once (the
+period's line over them once a period), and each frame restores that background and draws
+only the moving artists (updated in place).
 ``render_video(..., blit=False)`` redraws the whole figure every frame: the slow, obvious
 reference. The encoders are matplotlib animation writers (``AbstractMovieWriter``) over
 imageio-ffmpeg (its own ffmpeg binary, H.264) for MP4 and Pillow for GIF.
@@ -245,9 +246,10 @@ class Frames:
             linewidths=0.4, zorder=3,
         )  # fmt: skip
         # the step and d(s): two lines above the plot's top-left corner, where they never
-        # hide a rover. The period's line changes once a period: it is drawn with the
-        # background (redrawn then), the step's line every frame (text is the dearest
-        # artist: 0.05 ms a glyph). The title holds both lines' room in the layout.
+        # hide a rover. The period's line changes once a period: it is drawn into the
+        # background then (over the figure drawn once without it), the step's line every
+        # frame (text is the dearest artist: 0.05 ms a glyph; a whole figure, about 0.1 s).
+        # The title holds both lines' room in the layout.
         self.period_line = ax.set_title("k\nd", loc="left", family="monospace", fontsize="small")
         self.corner = ax.text(0, 1, "", ha="left", family="monospace", fontsize="small")
         ax.add_line(self.shape_line)
@@ -277,7 +279,8 @@ class Frames:
         self.figure.legend(
             handles=handles, loc="outside lower center", ncols=2, fontsize="small", frameon=False
         )
-        self._background = None
+        self._static = None  # the figure without its moving artists and period line
+        self._background = None  # (the period line, _static with it drawn)
         self._frozen = False
 
     def update(self, k: int) -> None:
@@ -332,18 +335,21 @@ class Frames:
         the whole figure (the reference)."""
         self.update(k)
         if not blit:
-            for artist in self.moving:
+            for artist in (*self.moving, self.period_line):
                 artist.set_animated(False)
             self.canvas.draw()
             return
-        if self._background is None or self._background[0] != self.period_line.get_text():
-            if self._background is None:
-                self.freeze_layout()  # once: render_video has laid the figure out already
-                for artist in self.moving:
-                    artist.set_animated(True)
+        if self._static is None:  # all that never moves, drawn once
+            self.freeze_layout()  # once: render_video has laid the figure out already
+            for artist in (*self.moving, self.period_line):
+                artist.set_animated(True)
             self.canvas.draw()
-            background = self.canvas.copy_from_bbox(self.figure.bbox)
-            self._background = (self.period_line.get_text(), background)
+            self._static = self.canvas.copy_from_bbox(self.figure.bbox)
+        text = self.period_line.get_text()
+        if self._background is None or self._background[0] != text:  # a new period
+            self.canvas.restore_region(self._static)
+            self.ax.draw_artist(self.period_line)
+            self._background = (text, self.canvas.copy_from_bbox(self.figure.bbox))
         self.canvas.restore_region(self._background[1])
         for artist in self.moving:
             self.ax.draw_artist(artist)
@@ -355,7 +361,7 @@ class Frames:
         if self._frozen:
             return
         self._frozen = True
-        self.canvas.draw()
+        self.figure.draw_without_rendering()  # the layout and the title's place, no pixels
         self.figure.set_layout_engine("none")
         self.corner.set_transform(self.period_line.get_transform())
         self.corner.set_position(self.period_line.get_position())
