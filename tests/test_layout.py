@@ -8,6 +8,7 @@ from pathlib import Path
 
 import pytest
 from conftest import LONGEST_FIRST
+from import_statements import import_statements
 
 TESTS = Path(__file__).resolve().parent
 
@@ -41,11 +42,11 @@ def test_a_module_of_process_tests_is_named_for_it(trees):
 def test_no_test_module_imports_another(trees):
     found = []
     for path, tree in trees.items():
-        for node in ast.walk(tree):
+        for node in import_statements(tree):
             names = []
             if isinstance(node, ast.Import):
                 names = [alias.name for alias in node.names]
-            elif isinstance(node, ast.ImportFrom) and node.module:
+            elif node.module:
                 names = [node.module]
             found += [f"{path.relative_to(TESTS)}: {n}" for n in names if n.startswith("test_")]
     assert found == []

@@ -14,6 +14,7 @@ import sys
 from pathlib import Path
 
 import pytest
+from import_statements import import_statements
 
 ROOT = Path(__file__).resolve().parents[2]
 LAYERS = ("bus", "agents", "world", "recorder", "deploy")  # each may import those before it
@@ -28,7 +29,7 @@ def imported_modules(path):
     """Every module an import statement of ``path`` names, wherever the statement is
     (``from a import b`` names a and, if it is one, the module a.b)."""
     tree = ast.parse(path.read_text(encoding="utf-8"))
-    for node in ast.walk(tree):
+    for node in import_statements(tree):
         if isinstance(node, ast.Import):
             yield from (alias.name for alias in node.names)
         elif isinstance(node, ast.ImportFrom) and node.module and node.level == 0:
