@@ -375,7 +375,10 @@ def setting_rows(sweep: SweepResult) -> list[dict[str, Any]]:
 
 
 def write_outputs(sweep: SweepResult, out: Path) -> list[Path]:
-    """``runs.csv``, ``runs.json`` and ``d.png`` in ``out`` (no figure without a finished run)."""
+    """``runs.csv``, ``runs.json`` and ``d.png`` in ``out`` (no figure without a finished run).
+    The figure shows what ``runs.json`` holds: where that is what it held already and
+    every cell is in it, done or failed (a rerun that found every run done), the
+    ``d.png`` there is not drawn again."""
     rows = run_rows(sweep)
     periods = max((len(r["d"]) for r in rows), default=0)
     written = [out / "runs.csv", out / "runs.json"]
@@ -391,9 +394,16 @@ def write_outputs(sweep: SweepResult, out: Path) -> list[Path]:
         "settings": setting_rows(sweep),
         "failed": {cell.name: why for cell, why in sweep.failed.items()},
     }
-    written[1].write_text(json.dumps(data, indent=1) + "\n")
+    text = json.dumps(data, indent=1) + "\n"
+    try:
+        same = written[1].read_text(encoding="utf-8") == text
+    except (OSError, UnicodeDecodeError):  # none yet, or not this text
+        same = False
+    written[1].write_text(text, encoding="utf-8")
     if rows:
-        written.append(figure(sweep, out / "d.png"))
+        drawn = out / "d.png"
+        every = all(c in sweep.results or c in sweep.failed for c in sweep.cells)
+        written.append(drawn if same and every and drawn.is_file() else figure(sweep, drawn))
     return written
 
 

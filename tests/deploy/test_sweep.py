@@ -109,10 +109,13 @@ def test_a_sweep_writes_its_tables_and_figure_and_a_rerun_skips_what_is_done(tmp
     assert constant["runs"] == 2 and len(constant["d_median"]) == 2
     assert constant["d_min"][1] <= constant["d_median"][1] <= constant["d_max"][1]
     assert (out / "d.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    drawn = (out / "d.png").stat().st_mtime_ns
 
     again = run_sweep(cells, out, workers=1, progress=False)
     assert again.skipped == 4 and again.results == first.results
+    assert (out / "d.png").stat().st_mtime_ns == drawn  # the same runs.json: not drawn again
     # a cell whose file went, or holds another configuration, runs again
+    (out / "d.png").unlink()  # and a figure that went is drawn again
     sweep.cell_path(out, cells[0]).unlink()
     other = json.loads(sweep.cell_path(out, cells[1]).read_text())
     other["config"]["alpha"] = 0.5
@@ -121,3 +124,4 @@ def test_a_sweep_writes_its_tables_and_figure_and_a_rerun_skips_what_is_done(tmp
     assert third.skipped == 2
     assert {c: r.d for c, r in third.results.items()} == {c: r.d for c, r in first.results.items()}
     assert third.results[cells[2]] == first.results[cells[2]]  # read back, not run again
+    assert (out / "d.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"

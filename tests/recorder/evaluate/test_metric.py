@@ -262,7 +262,8 @@ def test_more_effort_searches_more():
 @pytest.fixture(scope="module")
 def real_log(tmp_path_factory):
     path = tmp_path_factory.mktemp("real") / "m1.mcap"
-    run_inproc(RunConfig(run_id="t", n_agents=3, method=1, steps=1000, seed=1), path)
+    config = RunConfig(run_id="t", n_agents=3, method=1, steps=1000, seed=1)
+    run_inproc(config, path, viewing=False)  # scored with them: test_launcher.py, --plot
     return read_log(path)
 
 
