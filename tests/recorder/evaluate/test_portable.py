@@ -49,24 +49,27 @@ print(json.dumps(out))
 """
 
 
+CASES = [
+    dict(method=1, n_agents=4, shape={"kind": "builtin", "name": "fourier1"}),
+    dict(
+        method=2,
+        n_agents=5,
+        beta="achievement-decrease",
+        alpha=0.1,
+        shape={"kind": "builtin", "name": "heart"},
+    ),  # fmt: skip
+    dict(method=2, n_agents=3, beta="constant", shape={"kind": "builtin", "name": "square"}),
+]
+
+
+def _log(folder: Path, j: int) -> Path:
+    path = folder / f"log{j}.mcap"
+    run_inproc(RunConfig(run_id=f"p{j}", steps=300, **CASES[j]), path, viewing=False)
+    return path
+
+
 def _logs(folder: Path) -> list[Path]:
-    cases = [
-        dict(method=1, n_agents=4, shape={"kind": "builtin", "name": "fourier1"}),
-        dict(
-            method=2,
-            n_agents=5,
-            beta="achievement-decrease",
-            alpha=0.1,
-            shape={"kind": "builtin", "name": "heart"},
-        ),  # fmt: skip
-        dict(method=2, n_agents=3, beta="constant", shape={"kind": "builtin", "name": "square"}),
-    ]
-    paths = []
-    for j, case in enumerate(cases):
-        path = folder / f"log{j}.mcap"
-        run_inproc(RunConfig(run_id=f"p{j}", steps=300, **case), path, viewing=False)
-        paths.append(path)
-    return paths
+    return [_log(folder, j) for j in range(len(CASES))]
 
 
 def test_umeyama_is_the_svd_form():
@@ -93,7 +96,7 @@ def test_perturbed_starts_reach_the_same_optimum(tmp_path):
     """Starts moved by 1e-12 (relative and absolute, in the search's frame: far more than
     a CPU's rounding) end within 1e-6 of the unperturbed search's mean distance (measured:
     up to 2e-7 on 16 periods of four runs; 1e-5 from starts moved by 1e-6)."""
-    log = read_log(_logs(tmp_path)[1])
+    log = read_log(_log(tmp_path, 1))
     run = run_data(log)
     shape = shape_from_spec(log.config.shape)
     rng = np.random.default_rng(5)
