@@ -226,5 +226,5 @@ GOLDEN = [
 @pytest.mark.parametrize("config, digest", GOLDEN, ids=[c.run_id for c, _ in GOLDEN])
 def test_default_kinematics_logs_are_byte_identical_to_before(tmp_path, config, digest):
     path = tmp_path / "g.mcap"
-    run_inproc(config, path)
-    assert record_digest(path) == digest
+    run_inproc(config, path, viewing=False)  # the digest leaves them out (test_foxglove.py:
+    assert record_digest(path) == digest  # the record is the same with them)
