@@ -420,11 +420,18 @@ def _chunk_data(buf: bytes, start: int, end: int) -> bytes | None:
 
 
 _NONZERO = re.compile(rb"[^\x00]")
+_ZEROS = bytes(1 << 16)
 
 
 def _past_zeros(data: bytes, p: int) -> int:
-    """Past the whole 9-byte records of zeros from ``p`` (where one starts)."""
-    found = _NONZERO.search(data, p)
+    """Past the whole 9-byte records of zeros from ``p`` (where one starts). The zeros are
+    passed 64 KiB at a time by a comparison (a memcmp: 2 ms for 18 MiB, where the search
+    alone took 100 ms), the search looks at the last block only (test_mcap_reader.py:
+    the reference's offsets)."""
+    q = p
+    while data.startswith(_ZEROS, q):
+        q += len(_ZEROS)
+    found = _NONZERO.search(data, q, q + len(_ZEROS))
     q = len(data) if found is None else found.start()
     return p + (q - p) // 9 * 9
 

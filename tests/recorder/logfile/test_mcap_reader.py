@@ -374,3 +374,22 @@ def test_log_reader_on_cut_run_logs(run_logs, tmp_path):
     assert sum(isinstance(r, Message) for r in StreamReader(io.BytesIO(data)).records) == len(
         messages
     )
+
+
+def past_zeros_reference(data, p):
+    """The slow, obvious _past_zeros: the first nonzero byte by a search from p."""
+    rest = data[p:].lstrip(b"\x00")
+    return p + (len(data) - p - len(rest)) // 9 * 9
+
+
+@pytest.mark.parametrize("size", [0, 9, 100, (1 << 16) - 1, 1 << 16, (1 << 16) + 1, 3 << 16])
+def test_zeros_are_passed_over_as_the_reference_passes_over_them(size):
+    block = 1 << 16  # the fast one's comparison
+    for start in (0, 1, 9, block - 5, block):
+        for where in (None, 0, 8, 9, block - start - 1, block - start, block, size - 1):
+            data = bytearray(size)
+            if where is not None and 0 <= where < size:
+                data[where] = 7
+            for buf in (data, bytes(data)):
+                p = min(start, size)
+                assert mcap_reader._past_zeros(buf, p) == past_zeros_reference(buf, p)
