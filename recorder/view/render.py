@@ -340,7 +340,7 @@ class Frames:
             self.canvas.draw()
             return
         if self._static is None:  # all that never moves, drawn once
-            self.freeze_layout()  # once: render_video has laid the figure out already
+            self.freeze_layout()  # if render_video has not
             for artist in (*self.moving, self.period_line):
                 artist.set_animated(True)
             self.canvas.draw()
@@ -355,9 +355,9 @@ class Frames:
             self.ax.draw_artist(artist)
 
     def freeze_layout(self) -> None:
-        """Lay the figure out once (so that blitted and full frames agree), and put the
-        step's line where the title's first line is; again, it does nothing (a full draw
-        of the figure is a tenth of a second)."""
+        """Lay the figure out once, drawing no pixels (so that blitted and full frames
+        agree), and put the step's line where the title's first line is. A second call
+        does nothing."""
         if self._frozen:
             return
         self._frozen = True
