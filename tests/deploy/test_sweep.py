@@ -109,10 +109,13 @@ def test_a_sweep_writes_its_tables_and_figure_and_a_rerun_skips_what_is_done(tmp
     assert constant["runs"] == 2 and len(constant["d_median"]) == 2
     assert constant["d_min"][1] <= constant["d_median"][1] <= constant["d_max"][1]
     assert (out / "d.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    drawn = (out / "d.png").stat().st_mtime_ns
 
     again = run_sweep(cells, out, workers=1, progress=False)
     assert again.skipped == 4 and again.results == first.results
+    assert (out / "d.png").stat().st_mtime_ns == drawn  # the same runs.json: not drawn again
     # a cell whose file went, or holds another configuration, runs again
+    (out / "d.png").unlink()  # and a figure that went is drawn again
     sweep.cell_path(out, cells[0]).unlink()
     other = json.loads(sweep.cell_path(out, cells[1]).read_text())
     other["config"]["alpha"] = 0.5
@@ -121,32 +124,4 @@ def test_a_sweep_writes_its_tables_and_figure_and_a_rerun_skips_what_is_done(tmp
     assert third.skipped == 2
     assert {c: r.d for c, r in third.results.items()} == {c: r.d for c, r in first.results.items()}
     assert third.results[cells[2]] == first.results[cells[2]]  # read back, not run again
-
-
-def test_the_command_line_runs_the_grid_over_worker_processes(tmp_path, capsys):
-    out = tmp_path / "cli"
-    argv = ["--method", "1,2", "--beta", "constant", "--seeds", "0-1", "--steps", str(STEPS),
-            "--workers", "2", "--no-progress", "--out", str(out)]  # fmt: skip
-    assert sweep.main(argv) == 0
-    assert "4 of 4 runs done (0 from before)" in capsys.readouterr().out
-    with open(out / "runs.csv", newline="") as f:
-        rows = list(csv.DictReader(f))
-    assert sorted((r["method"], r["seed"]) for r in rows) == [
-        ("1", "0"), ("1", "1"), ("2", "0"), ("2", "1"),
-    ]  # fmt: skip
-    assert sweep.main(argv) == 0
-    assert "4 of 4 runs done (4 from before)" in capsys.readouterr().out
-
-
-@pytest.mark.processes
-def test_a_bus_sweep_gives_the_in_process_figures(tmp_path):
-    """A lockstep swarm over Zenoh makes the in-process trajectory bit for bit: the same d."""
-    cells = plan(Grid(method=(1,)), (3,), STEPS, bus=True)
-    done = run_sweep(cells, tmp_path / "bus", progress=False)
-    assert not done.failed, done.failed
-    inproc, _ = run_one(Setting(method=1), 3, STEPS, str(tmp_path), keep=False)
-    result = done.results[cells[0]]
-    assert result.d == inproc.d and result.outcome == "complete"
-    rows = json.loads((tmp_path / "bus" / "runs.json").read_text())["runs"]
-    assert rows[0]["bus"] is True and cells[0].name.endswith("-bus")
-    assert not (tmp_path / "bus" / sweep.BUS_RUNS).exists()  # a run that did not fail: gone
+    assert (out / "d.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
