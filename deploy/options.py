@@ -310,6 +310,15 @@ def add_swarm_options(parser: argparse.ArgumentParser) -> None:
         f"{_default(d.step_timeout, 's')}",
     )
     swarm.add_argument(
+        "--pace",
+        type=float,
+        default=None,
+        metavar="STEPS_PER_S",
+        help="lockstep: at most this many steps a second, to watch a run as it goes (--view) "
+        "or to keep it from taking every core; the states are the same (default: as fast as "
+        "the agents answer)",
+    )
+    swarm.add_argument(
         "--endpoint",
         default=None,
         help="where the world listens (default tcp/127.0.0.1:<free port>)",
@@ -433,6 +442,8 @@ def check_options(parser: argparse.ArgumentParser, args: argparse.Namespace) -> 
                 fail(parser, f"--{name} is for the swarm; --inproc has no bus and logs everything")
         if args.restart:
             fail(parser, "--restart is for the swarm; --inproc has no processes to restart")
+        if args.pace is not None:
+            fail(parser, "--pace is for the swarm; --inproc runs as fast as it can")
     if args.run_id is not None:
         try:
             check_run_id(args.run_id)

@@ -47,6 +47,7 @@ from deploy.secure import add_profile_options, check_secure_dir  # noqa: E402
 from deploy.swarm import SwarmOptions, run_swarm  # noqa: E402
 from recorder.record.resume import cannot_write  # noqa: E402
 from recorder.view.live import LiveView, ViewError, add_view_option, check_view_port  # noqa: E402
+from world.node.config import pace_problem  # noqa: E402
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -165,6 +166,8 @@ def _main(argv: list[str] | None, stop: SignalFlag) -> int:
         return default_run_id(args.method, args.agents, args.shape, args.seed)
 
     config = run_config(parser, args, args.run_id or fresh_id(), **extra)
+    if args.pace is not None and (problem := pace_problem(args.pace, config)):
+        fail(parser, f"--pace: {problem}")
     links = link_table(parser, args)
     if not links.is_ideal:
         config = config.replace(links=links.to_wire())
@@ -232,6 +235,7 @@ def _swarm(args: argparse.Namespace, config, out: Path, stop: SignalFlag, scorin
             profile=args.profile,
             secure_dir=args.secure_dir,
             auth=args.auth,
+            pace=args.pace,
         ),
         stop,
     )

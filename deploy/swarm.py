@@ -65,6 +65,7 @@ class SwarmOptions:
     secure_dir: Path | None = None  # the secure profile's keys; default new ones in logs/secure
     auth: str = "mtls"  # the secure profile's: "mtls" or "usrpwd"
     warm_start: bool = True  # fork the agents from a warm parent (Linux); False: exec each
+    pace: float | None = None  # the world's --pace: lockstep steps a second at most
 
 
 @dataclass
@@ -224,6 +225,8 @@ class Swarm:
         if name == "world":
             args = ["-m", "world", "--config", cfg, "--listen", self.endpoint]
             args += ["--recorder-timeout", str(self.options.recorder_timeout)]
+            if self.options.pace is not None:
+                args += ["--pace", repr(self.options.pace)]
             return [*args, "--ready-timeout", str(self.options.ready_timeout)]
         if name == "recorder":
             args = ["-m", "recorder", "--config", cfg, "--connect", self.connect]

@@ -6,7 +6,7 @@ import sys
 from agents.cli import config_option
 from bus.cli import add_bus_options, bus_config
 from bus.shell import run_node
-from world.node import WorldNodeConfig, main
+from world.node import WorldNodeConfig, main, pace_problem
 
 
 def parse(argv: list[str] | None = None) -> WorldNodeConfig:
@@ -45,6 +45,15 @@ def parse(argv: list[str] | None = None) -> WorldNodeConfig:
         "disk, the most a killed recorder loses; above the recorder's --flush-steps + 2 "
         "(default 500)",
     )
+    parser.add_argument(
+        "--pace",
+        type=float,
+        default=None,
+        metavar="STEPS_PER_S",
+        help="lockstep: at most this many steps a second, to watch a run as it goes or to "
+        "keep it from taking every core; the states are the same (default: as fast as the "
+        "agents answer; a run with real rovers: one step a dt)",
+    )
     parser.add_argument("--quiet", action="store_true", help="no progress lines")
     add_bus_options(parser, mode="peer")
     args = parser.parse_args(argv)
@@ -55,6 +64,10 @@ def parse(argv: list[str] | None = None) -> WorldNodeConfig:
     if not 2 < args.recorder_lead <= 10**9:
         parser.error(f"--recorder-lead must lie in (2, 1e9] steps, got {args.recorder_lead}")
     run_config = config_option(parser, args.config)
+    if args.pace is not None:
+        problem = pace_problem(args.pace, run_config)
+        if problem:
+            parser.error(f"--pace: {problem}")
     return WorldNodeConfig(
         run_config=run_config,
         bus=bus_config(parser, args),
@@ -63,6 +76,7 @@ def parse(argv: list[str] | None = None) -> WorldNodeConfig:
         progress=not args.quiet,
         recorder_timeout=args.recorder_timeout,
         recorder_lead=args.recorder_lead,
+        pace=args.pace,
     )
 
 

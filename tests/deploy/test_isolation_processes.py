@@ -94,14 +94,14 @@ def test_a_second_process_with_an_agents_index_is_refused(tmp_path):
     """A second ``python -m agents --id 2`` joins the running run: the hub refuses its node
     id (agent 2 holds it), it tells the world and exits 4; the world names it in an event
     and the summary, and the run's states are the clean run's. The run outlasts the
-    second agent's 12 s of tries (ID_TAKEN_WAIT) even on an idle machine: 30,000 steps
-    (12,000 ended first once, at about 1,000 steps a second)."""
+    second agent's 12 s of tries (ID_TAKEN_WAIT) however fast the machine: 1,500 steps at
+    --pace 50, at least 30 s (flat out, 12,000 steps ended first once)."""
     port = free_tcp_port()
     out = tmp_path / "run.mcap"
     launcher = subprocess.Popen(
         [sys.executable, str(RUN_SWARM), "--agents", "5", "--method", "2", "--seed", "3",
-         "--steps", "30000", "--run-id", "t", "--out", str(out), "--no-progress", "--no-eval",
-         "--endpoint", f"tcp/127.0.0.1:{port}"],
+         "--steps", "1500", "--pace", "50", "--run-id", "t", "--out", str(out),
+         "--no-progress", "--no-eval", "--endpoint", f"tcp/127.0.0.1:{port}"],
         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=tmp_path,
     )  # fmt: skip
     second = None
@@ -128,7 +128,7 @@ def test_a_second_process_with_an_agents_index_is_refused(tmp_path):
     assert [(e.kind, e.agent) for e in events if e.kind == "agent-refused"] == [
         ("agent-refused", 2)
     ]
-    config = RunConfig(run_id="t", n_agents=5, method=2, steps=30000, seed=3)
+    config = RunConfig(run_id="t", n_agents=5, method=2, steps=1500, seed=3)
     run_inproc(config, tmp_path / "inproc.mcap")
     assert [s.encode() for s in log.states()] == [
         s.encode() for s in read_log(tmp_path / "inproc.mcap").states()
@@ -142,11 +142,12 @@ def test_an_agent_that_loses_a_live_world_waits_rejoins_and_is_named(tmp_path):
     3; a SIGTERM'd agent under --restart agents (exit 0) is restarted all the same."""
     port, out = free_tcp_port(), tmp_path / "run.mcap"
     launcher = subprocess.Popen(
-        # 60,000 steps: the run outlasts the 12 s freeze and the reconnection on an idle
-        # machine (15,000 ended first in CI, at about 1,500 steps a second)
-        [sys.executable, str(RUN_SWARM), "--agents", "3", "--steps", "60000", "--run-id", "t",
-         "--out", str(out), "--no-progress", "--no-eval", "--restart", "agents",
-         "--endpoint", f"tcp/127.0.0.1:{port}"],
+        # at least 35 s: the run outlasts the 12 s freeze (from about step 150) and the
+        # reconnection (idle: at once) however fast the machine (flat out, 15,000 steps
+        # ended first in CI)
+        [sys.executable, str(RUN_SWARM), "--agents", "3", "--steps", "1750", "--pace", "50",
+         "--run-id", "t", "--out", str(out), "--no-progress", "--no-eval", "--restart",
+         "agents", "--endpoint", f"tcp/127.0.0.1:{port}"],
         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=tmp_path,
     )  # fmt: skip
     frozen = None

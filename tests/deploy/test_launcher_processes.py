@@ -21,10 +21,12 @@ from conftest import (
     wait_for_processes,
 )
 
+from agents.runconfig import RunConfig
 from bus import keys
 from bus.messages import Event
 from bus.session import free_tcp_port, guest_config
 from bus.shell import open_when_ready
+from deploy.inproc import run_inproc
 from recorder.logfile.log import read_log
 
 pytestmark = pytest.mark.processes
@@ -319,3 +321,18 @@ def test_every_agent_lost_is_a_failed_run(tmp_path):
     assert "processes that died" in stderr and "Traceback" not in stderr
     assert not read_log(out).truncated
     assert not left_behind(procs(out))
+
+
+def test_a_paced_run_keeps_its_pace_and_its_states(tmp_path):
+    """--pace 50: step k starts no earlier than k / 50 s after step 0, so step 0 to step 99
+    takes at least 1.98 s (the summary's time), and the states are the in-process run's."""
+    process, out = launch(tmp_path, "--steps", "100", "--pace", "50", "--no-eval")
+    code, stdout, stderr = finish(process, timeout=60)
+    assert code == 0, (stdout, stderr)
+    took = re.search(r"100/100 steps in ([\d.]+) s \(", stdout)
+    assert took and float(took[1]) >= 1.975, stdout
+    config = RunConfig.from_file(logs_dir(out) / "run.json")
+    run_inproc(config, tmp_path / "inproc.mcap")
+    assert [s.encode() for s in read_log(out).states()] == [
+        s.encode() for s in read_log(tmp_path / "inproc.mcap").states()
+    ]

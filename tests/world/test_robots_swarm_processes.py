@@ -31,8 +31,9 @@ pytestmark = pytest.mark.processes
 # that a lap takes 20 s at TurtleBot3 speeds (0.22 m/s, 2.84 rad/s), and alpha = 0.1, so
 # that it forms in two laps. At this short step the navigation stack's acceleration
 # limits would keep a rover from turning in time, so the run and the stand-in allow the
-# motors' own (fast) accelerations. All emulated, d = 24.6, 24.5, 24.5 (periods 1-3) and
-# 24.3 at period 10: 4.4 % of the formed shape's size (the launcher's "formed": < 5 %).
+# motors' own (fast) accelerations. All emulated, d = 56.1, 24.6, 24.5 (periods 1-3) and
+# 24.3 at period 10: formed from period 2 on, at 4.4 % of the formed shape's size (the
+# launcher's "formed": < 5 %).
 FAST = {"kinematics": "unicycle", "dt": 0.2, "scale": 0.001, "alpha": 0.1,
         "max_accel": 50.0, "max_turn_accel": 50.0}  # fmt: skip
 STANDIN_NOISE = ["--slip", "0.02", "--position-noise", "0.0005", "--heading-noise", "0.005",
@@ -114,8 +115,8 @@ def test_a_mixed_swarm_with_a_stand_in_on_the_runs_keys_forms(tmp_path):
 def test_the_ros2_path_forms_fourier1_within_1_5_times_the_emulated_run(tmp_path):
     """A stand-in speaking only CDR (Odometry in its odom frame, Twist) on bridge-style
     keys, the bridge, the world with that rover real (lockstep), the unchanged agents:
-    d(10) within 1.5 times the all-emulated unicycle run's."""
-    config = RunConfig(run_id="ros", n_agents=3, steps=1001, robots=(2,), **FAST)
+    d(3) within 1.5 times the all-emulated unicycle run's (formed from period 2 on)."""
+    config = RunConfig(run_id="ros", n_agents=3, steps=301, robots=(2,), **FAST)
     x, y, phi = start_pose(config, 2)
     bridge_file = tmp_path / "robots.json"
     bridge_file.write_text(json.dumps({"run": "ros", "robots": [{"agent": 2, "namespace":
@@ -129,19 +130,19 @@ def test_the_ros2_path_forms_fourier1_within_1_5_times_the_emulated_run(tmp_path
     assert summary["outcome"] == "complete" and summary["lost"] == [], summary
     assert summary["rejected"].get("pose", {}) == {}
     poses, cmds = robot_messages(out, "ros", 2)
-    assert len(cmds) >= 1000 and all(math.isfinite(p.x) for p in poses)
+    assert len(cmds) >= 300 and all(math.isfinite(p.x) for p in poses)
     d, reference = scores(out), emulated(tmp_path, config)
     print(f"ROS 2 path d = {np.round(d, 2)}; all emulated d = {np.round(reference, 2)}; "
           f"{took:.0f} s")  # fmt: skip
     # within 1.5 times, not also under FORMED as the mixed swarm is: the real rover's poses
-    # come on the wall clock, and under load (11 on 2 cores) d(10) was 29.9 against 27.7
-    assert len(d) == 10 and d[-1] <= 1.5 * reference[-1]
+    # come on the wall clock, and under load (11 on 2 cores) a d(10) was 29.9 against 27.7
+    assert len(d) == 3 and d[-1] <= 1.5 * reference[-1]
 
 
 def test_a_rover_whose_poses_stop_is_stopped_and_lost(tmp_path):
     """The stand-in killed mid-run: within pose_timeout the world sends its rover a zero
     cmd_vel and records robot-lost; the others run on to the end."""
-    config = RunConfig(run_id="gone", n_agents=3, steps=100, robots=(0,), pose_timeout=0.5,
+    config = RunConfig(run_id="gone", n_agents=3, steps=60, robots=(0,), pose_timeout=0.5,
                        **FAST)  # fmt: skip
     procs = WorldProcs(tmp_path, config, "--no-recorder")
     watcher = Watcher(procs.port, "gone")
@@ -165,7 +166,7 @@ def test_a_rover_whose_poses_stop_is_stopped_and_lost(tmp_path):
         summary = procs.summary()
         assert procs.wait_world() == 0, procs.world_err()
         assert summary["outcome"] == "complete" and summary["lost"] == [0]
-        assert summary["steps"] == 100 and summary["moved"]
+        assert summary["steps"] == 60 and summary["moved"]
         sent = []
         while (sample := cmd_vel.try_recv()) is not None:
             sent.append(CmdVel.decode(sample.payload.to_bytes()))

@@ -25,7 +25,7 @@ lead), ``clocks`` (lockstep and realtime), composed by ``shell.WorldNode``; the 
 to the launcher are ``world.stdout``'s.
 """
 
-from world.node.config import WorldNodeConfig
+from world.node.config import WorldNodeConfig, pace_problem
 from world.node.shell import WorldNode, main
 
-__all__ = ["WorldNode", "WorldNodeConfig", "main"]
+__all__ = ["WorldNode", "WorldNodeConfig", "main", "pace_problem"]

@@ -90,12 +90,16 @@ class Clock(ABC):
 
 class Lockstep(Clock):
     """Step k: the readings out, every live agent's answer in (at most ``step_timeout``),
-    then the advance; the recorder kept within its lead."""
+    then the advance; the recorder kept within its lead. ``pace``: at most this many
+    steps a second (None: as fast as the agents answer)."""
 
-    def __init__(self, parts: Parts) -> None:
+    def __init__(self, parts: Parts, pace: float | None = None) -> None:
         super().__init__(parts)
         self.step_seconds: list[float] = []  # wall time of each step, as the world saw it
         self._step_end = time.monotonic()
+        # the least wall time from one step's start to the next's: with real rovers dt, so
+        # that a rover drives each command for dt, as the tracker planned it
+        self.period = self.config.dt if self.rovers.robots else None if pace is None else 1 / pace
 
     def run(self) -> None:
         engine, status = self.engine, self.status
@@ -104,7 +108,7 @@ class Lockstep(Clock):
             if self.stop.is_set() or not self._wait_for_recorder(k):
                 return
             self.presence.look(k)
-            if not self.rovers.pace(k):
+            if not self._pace(k):
                 return
             self._place_robots(k)
             if self._all_lost():
@@ -117,6 +121,20 @@ class Lockstep(Clock):
             self.outbox.progress(k)
             if self._all_lost():
                 return
+
+    def _pace(self, k: int) -> bool:
+        """Step k starts no earlier than k periods after step 0, pauses not counted (a
+        late step is caught up); False if a stop came."""
+        status = self.status
+        if self.period is None or status.started_at is None:
+            return not self.stop.is_set()
+        due = status.started_at + status.paused_seconds + k * self.period
+        while not self.stop.is_set():
+            left = due - time.monotonic()
+            if left <= 0:
+                return True
+            time.sleep(min(left, PAUSE_POLL))
+        return False
 
     def _wait_for_recorder(self, k: int) -> bool:
         """Before step k: a recorder there, and within its lead; False if the run ends."""

@@ -10,6 +10,7 @@ from bus.session import BusConfig
 
 NAME = "world"
 PAUSE_POLL = 0.1  # seconds between looks for a stop (or a recorder) while waiting
+MAX_PACE = 1e6  # steps a second: a --pace above it is no cap
 
 
 @dataclass(frozen=True)
@@ -24,6 +25,20 @@ class WorldNodeConfig:
     recorder_timeout: float = 10.0  # seconds a run waits, paused, for a lost recorder
     # lockstep: steps the world may run ahead of what the recorder has flushed to disk
     recorder_lead: int = 500
+    # lockstep without real rovers: at most this many steps a second (None: as fast as the
+    # agents answer); real rovers pace a run at one step a dt
+    pace: float | None = None
+
+
+def pace_problem(pace: float, config: RunConfig) -> str | None:
+    """Why ``pace`` (steps a second, ``--pace``) cannot cap ``config``'s run; None if it can."""
+    if not 0 < pace <= MAX_PACE:  # also nan
+        return f"must lie in (0, {MAX_PACE:g}] steps a second, got {pace:g}"
+    if config.clock != "lockstep":
+        return f"paces a lockstep run; a {config.clock} run ticks at its rate"
+    if config.robots:
+        return "a run with real rovers steps once a dt already"
+    return None
 
 
 class RunStatus:

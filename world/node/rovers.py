@@ -15,7 +15,7 @@ from bus.messages import CmdVel
 from bus.shell import reliable_publisher
 from bus.stopflag import StopFlag
 from world.engine import StepEngine
-from world.node.config import PAUSE_POLL, RunStatus
+from world.node.config import RunStatus
 from world.node.inbox import Inbox
 from world.robots import RobotPoses, early_velocity
 
@@ -119,18 +119,3 @@ class RealRovers:
             psi = float(self.engine.model.psi[i])
             v, omega = early_velocity(self.config, psi, self.placed[i], (v0, w0), cmd.v)
             self.send_cmd_vel(i, k, v, omega)
-
-    def pace(self, k: int) -> bool:
-        """Lockstep with real rovers: step k starts no earlier than k * dt after step 0,
-        so that a real rover drives each command for dt, as the tracker planned it.
-        False if a stop came."""
-        status = self.status
-        if not self.robots or status.started_at is None:
-            return not self.stop.is_set()
-        due = status.started_at + status.paused_seconds + k * self.config.dt
-        while not self.stop.is_set():
-            left = due - time.monotonic()
-            if left <= 0:
-                return True
-            time.sleep(min(left, PAUSE_POLL))
-        return False

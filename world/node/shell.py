@@ -79,7 +79,9 @@ class WorldNode:
             lead=cfg.recorder_lead,
         )
         parts = Parts(config, engine, inbox, outbox, presence, rovers, gate, status, stop)
-        self.clock: Clock = Lockstep(parts) if config.clock == "lockstep" else Realtime(parts)
+        self.clock: Clock = (
+            Lockstep(parts, cfg.pace) if config.clock == "lockstep" else Realtime(parts)
+        )
 
     def summary(self) -> dict:
         """The world's summary (docs/protocol.md#the-run-summary), its wall-clock figures
