@@ -41,7 +41,7 @@ from agents.window import StepWindow
 from bus import keys
 from bus.cli import bus_config
 from bus.errors import MessageError
-from bus.messages import Command, Sensor, Telemetry
+from bus.messages import Command, Event, Sensor, Telemetry
 from bus.session import SPOKE_RUNTIME, BusConfig, free_tcp_port, local_connect_endpoint
 from bus.shell import log, open_bus, reliable_publisher
 from bus.stopflag import StopFlag, Stopped, signal_status
@@ -52,7 +52,7 @@ NAME = "replay"
 REPLAYED = "/replayed"  # the suffix of the new node's topics in CF.mcap
 ANSWER_TIMEOUT = 10.0  # seconds an agent has to answer a fresh reading
 START_TIMEOUT = 60.0  # seconds for every new node to hold its token (N imports on 2 cores)
-STOP_TIMEOUT = 10.0  # seconds for the nodes to end once the world's token is gone
+STOP_TIMEOUT = 10.0  # seconds for the nodes to end once the run has ended
 FIXED = frozenset({"run_id"})  # the new node keeps the run's keys
 
 
@@ -498,6 +498,7 @@ def drive(cfg: DriveConfig, stop: StopFlag) -> int:
                     session.declare_subscriber(keys.telemetry(run, i), answers.on_telemetry(i))
                 )
             token = session.liveliness().declare_token(keys.world_token(run))
+            events = reliable_publisher(session, keys.event(run))
             # the world of this private bus: the new nodes' --config is its world/run
             run_key, run_payload = keys.world_run(run), cfg.new_config.encode()
             served = session.declare_queryable(
@@ -509,7 +510,10 @@ def drive(cfg: DriveConfig, stop: StopFlag) -> int:
                 published, unanswered = feed(session, cfg, readings, answers, stop)
                 log(NAME, f"fed {published} readings to {len(cfg.agents)} new node(s)")
             finally:
-                token.undeclare()  # the nodes stop: the world is gone
+                # the run's end, then the world's token: the nodes stop at once, as at the
+                # end of a run (a token gone without it is a lost world, waited for)
+                events.put(Event(kind="run-end", k=cfg.config.steps, detail="replayed").encode())
+                token.undeclare()
                 served.undeclare()
                 nodes.stop()
                 for sub in subs:

@@ -2,10 +2,10 @@
 
 from __future__ import annotations
 
+import re
 import signal
 import subprocess
 import sys
-import time
 from pathlib import Path
 
 import pytest
@@ -204,18 +204,24 @@ def children(pid: int) -> set[int]:
 
 def test_ctrl_c_is_a_clean_stop_that_keeps_what_was_answered(tmp_path):
     log = tmp_path / "long.mcap"
-    run_inproc(RunConfig(run_id="long", n_agents=3, steps=20000), log)
+    run_inproc(RunConfig(run_id="long", n_agents=3, steps=3000), log)
     cf = tmp_path / "cf.mcap"
     proc = subprocess.Popen(
         [sys.executable, "-m", "recorder.replay", str(log), "--drive-agent", "all",
-         "--out", str(cf), "--quiet"],
+         "--out", str(cf)],
         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, stdin=subprocess.DEVNULL,
     )  # fmt: skip
     try:
         nodes = wait_for(lambda: len(children(proc.pid)) == 3 and children(proc.pid), "3 nodes")
-        time.sleep(3.0)  # the nodes start and answer (20,000 readings each take longer)
+        seen = ""
+        # the progress bar's first count: the nodes answer (9,000 readings take seconds)
+        while not re.search(r"\b[1-9]\d*/9000 \[", seen):
+            char = proc.stderr.read(1)
+            assert char, seen
+            seen += char
         proc.send_signal(signal.SIGINT)
         out, err = proc.communicate(timeout=3 * DEADLINE)
+        err = seen + err
     finally:
         if proc.poll() is None:
             proc.kill()
@@ -225,7 +231,7 @@ def test_ctrl_c_is_a_clean_stop_that_keeps_what_was_answered(tmp_path):
     assert all(not Path(f"/proc/{pid}").exists() for pid in nodes)  # the nodes ended too
     new = read_log(cf)
     answered = list(new.on(keys.cmd("long", 0) + REPLAYED))
-    assert 0 < len(answered) < 20000  # stopped part way, with what was answered
+    assert 0 < len(answered) < 3000  # stopped part way, with what was answered
     recorded = by_step(new, keys.cmd("long", 0), Command)
     assert all(recorded[Command.decode(m.data).k] == m.data for m in answered)
 
