@@ -146,9 +146,9 @@ def test_a_dead_recorder_fails_the_run(tmp_path):
 
 
 def test_a_restarted_recorder_keeps_the_run_going(tmp_path):
-    process, out = launch(
-        tmp_path, "--agents", "3", "--steps", "4000", "--restart", "recorder", "--no-eval"
-    )
+    # at least 5 s (--pace 200): the recorder is killed mid-run however fast the machine
+    process, out = launch(tmp_path, "--agents", "3", "--steps", "1000", "--pace", "200",
+                          "--restart", "recorder", "--no-eval")  # fmt: skip
     running(out, 3, process)
     first = pids(out)["recorder"]
     os.kill(first, signal.SIGKILL)
@@ -159,7 +159,7 @@ def test_a_restarted_recorder_keeps_the_run_going(tmp_path):
     log = read_log(out)
     assert not log.truncated
     ks = [s.k for s in log.states()]
-    assert ks[0] == 0 and ks[-1] == 4000  # what the killed one had not flushed is lost
+    assert ks[0] == 0 and ks[-1] == 1000  # what the killed one had not flushed is lost
     kinds = [Event.decode(m.data).kind for m in log.on(keys.event(log.config.run_id))]
     # recorder-lost went out while no recorder listened
     assert {"recorder-back", "recorder-segment", "run-end"} <= set(kinds)
@@ -204,9 +204,10 @@ def test_realtime_summary_gives_the_ticks(tmp_path):
 
 
 def test_a_restarted_agent_rejoins(tmp_path):
-    process, out = launch(
-        tmp_path, "--agents", "3", "--steps", "3000", "--restart", "agents", "--no-eval"
-    )
+    # at least 5 s (--pace 100): the restarted agent rejoins before the end however fast
+    # the machine (idle: 4 steps after it was lost)
+    process, out = launch(tmp_path, "--agents", "3", "--steps", "500", "--pace", "100",
+                          "--restart", "agents", "--no-eval")  # fmt: skip
     running(out, 3, process)
     first = pids(out)["agent-1"]
     os.kill(first, signal.SIGKILL)
@@ -285,9 +286,9 @@ def test_the_summary_counts_rejected_messages(tmp_path):
     """Garbage on the agents' keys: the world's and the agents' rejections are counted in
     the launcher's summary."""
     port = free_tcp_port()
-    process, out = launch(
-        tmp_path, "--steps", "6000", "--no-eval", "--endpoint", f"tcp/127.0.0.1:{port}"
-    )
+    # at least 6 s (--pace 200): the garbage comes mid-run however fast the machine
+    process, out = launch(tmp_path, "--steps", "1200", "--pace", "200", "--no-eval",
+                          "--endpoint", f"tcp/127.0.0.1:{port}")  # fmt: skip
     running(out, 3, process)
     run_id = read_log_config(out)
     with open_when_ready(guest_config(port, run_id), timeout=10) as session:  # admitted

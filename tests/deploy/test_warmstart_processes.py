@@ -49,9 +49,10 @@ def agents_running(out, launcher):
 
 
 def test_forked_agents_are_the_launchers_children_with_their_own_logs_and_restart(tmp_path):
-    # 15,000 steps: the restarted agent 2 rejoins long before the end (on an idle machine
-    # 2,500 steps were over before it had opened its session)
-    launcher, out = launch(tmp_path, "--steps", "15000", "--restart", "agents")
+    # at least 15 s: the restarted agent 2 rejoins long before the end however fast the
+    # machine (flat out, on an idle machine 2,500 steps were over before it had opened its
+    # session)
+    launcher, out = launch(tmp_path, "--steps", "750", "--pace", "50", "--restart", "agents")
     held = None
     try:
         found = agents_running(out, launcher)
