@@ -13,10 +13,15 @@ pytestmark = pytest.mark.processes
 # A node's loop at its tightest: the main thread is inside wait() nearly all the time, so
 # a signal's handler nearly always runs there. A handler that set a threading.Event hung
 # about one such process in 40 (the Event's lock was held by the wait it interrupted).
+# Each waits on its stdin until every one has started (so that a hundred loops do not
+# spin while the rest start), then says it is in its loop.
 WAITER = """
+import sys
 from bus.stopflag import StopFlag
 flag = StopFlag.install()
 print("ready", flush=True)
+sys.stdin.readline()
+print("looping", flush=True)
 while not flag.wait(0.0001):
     pass
 print("stopped by", flag.signal, flush=True)
@@ -27,12 +32,20 @@ PROCESSES = 100
 @pytest.mark.parametrize("signum", [signal.SIGTERM, signal.SIGINT])
 def test_a_signal_inside_the_wait_stops_every_process(signum):
     procs = [
-        subprocess.Popen([sys.executable, "-c", WAITER], stdout=subprocess.PIPE, text=True)
+        subprocess.Popen(
+            [sys.executable, "-c", WAITER], stdin=subprocess.PIPE, stdout=subprocess.PIPE,
+            text=True,
+        )  # fmt: skip
         for _ in range(PROCESSES)
     ]
     try:
         for proc in procs:
             assert proc.stdout.readline() == "ready\n"
+        for proc in procs:
+            proc.stdin.write("go\n")
+            proc.stdin.flush()
+        for proc in procs:
+            assert proc.stdout.readline() == "looping\n"
         for proc in procs:
             proc.send_signal(signum)
         wait_for(lambda: all(p.poll() is not None for p in procs), "every waiter stopped")
