@@ -5,9 +5,9 @@
 For Method 1 and Method 2 (achievement-decrease), N = 3 and N = 10, the single
 integrator and the unicycle (its defaults: docs/kinematics.md), at four noise levels
 from none to clearly harmful, it runs every seed in-process (fourier1, the paper's
-settings, 1000 steps), scores the log with the evaluator and tables d(10), the
-formation error of the tenth period, as the median and the spread (min-max) over
-the seeds. The runs are spread over ``--workers`` processes (multiprocessing, spawn).
+settings, 1000 steps), scores the tenth period of the log with the evaluator (that
+period alone: d(10) as the whole evaluation gives it) and tables d(10), the formation
+error of the tenth period, as the median and the spread (min-max) over the seeds. The runs are spread over ``--workers`` processes (multiprocessing, spawn).
 The table is printed as Markdown and, with --out, written to that file.
 --quick: 2 seeds, N = 3 only (a smoke run; the table is not the study).
 """
@@ -27,8 +27,9 @@ from pathlib import Path
 from tqdm import tqdm
 
 from agents.runconfig import RunConfig
+from agents.shapes import shape_from_spec
 from deploy.inproc import run_inproc
-from recorder.evaluate.metric import evaluate_log, metric_topics
+from recorder.evaluate.metric import complete_periods, metric_topics, run_data, score_period
 from recorder.logfile.log import read_log
 
 
@@ -85,6 +86,15 @@ def _quiet_worker() -> None:
     tqdm.set_lock(threading.RLock())
 
 
+def period_d(path: Path, s: int = PERIOD) -> float | None:
+    """d(s) of the log at ``path`` as ``evaluate_log`` scores it (its defaults), the other
+    periods not scored; None if period s is not complete or cannot be scored."""
+    run = run_data(read_log(path, metric_topics))
+    periods = complete_periods(run.ks, run.positions, run.tau, run.config.period)
+    period = next((p for p in periods if p.index == s), None)
+    return None if period is None else score_period(shape_from_spec(run.config.shape), period).d
+
+
 def run_one(task: tuple[Cell, int, str]) -> tuple[Cell, int, float | None]:
     """d(PERIOD) of one cell and seed (None: that period could not be scored)."""
     cell, seed, workdir = task
@@ -94,10 +104,9 @@ def run_one(task: tuple[Cell, int, str]) -> tuple[Cell, int, float | None]:
     )
     try:
         run_inproc(cell.config(seed), path, viewing=False)  # a log only to be scored
-        scores = evaluate_log(read_log(path, metric_topics), workers=1).scores
+        d = period_d(path)
     finally:
         path.unlink(missing_ok=True)
-    d = next((s.d for s in scores if s.period == PERIOD), None)
     return cell, seed, d
 
 

@@ -48,3 +48,17 @@ def test_one_run_scores_its_tenth_period(study, tmp_path):
     _, seed, d = study.run_one((cell, 0, str(tmp_path)))
     assert seed == 0 and d == pytest.approx(10.73, abs=0.01)  # the paper's setting
     assert list(tmp_path.iterdir()) == []  # the log is deleted
+
+
+def test_one_period_is_scored_as_the_whole_evaluation_scores_it(study, tmp_path):
+    """period_d (the study scores only d(10)) against evaluate_log, every period scored."""
+    from deploy.inproc import run_inproc
+    from recorder.evaluate.metric import evaluate_log
+    from recorder.logfile.log import read_log
+
+    cell = study.cells((3,))[-1]  # the unicycle, Method 2, the highest noise
+    path = tmp_path / "run.mcap"
+    run_inproc(cell.config(1), path, viewing=False)
+    whole = {s.period: s.d for s in evaluate_log(read_log(path), workers=1).scores}
+    assert [study.period_d(path, s) for s in (1, 7, 10)] == [whole[1], whole[7], whole[10]]
+    assert study.period_d(path, 11) is None

@@ -119,7 +119,8 @@ def test_render_shows_a_run_of_1e9_steps_in_its_default_length(files, tmp_path):
 
 
 def test_replay_cuts_a_pause_of_years_short(files):
-    args = ["recorder.replay", files["step-1e9"], "--no-wait", "--quiet"]
+    # ten times the recorded pace: the 15 s of states in 1.5 s, the years still cut to 5 s
+    args = ["recorder.replay", files["step-1e9"], "--no-wait", "--quiet", "--speed", "10"]
     status, _, err = peak([*args, "--listen", "tcp/127.0.0.1:0"])
     assert status == 0, err
     assert "1 pause(s) of the log longer than 5 s: each cut to that" in err
