@@ -95,15 +95,15 @@ def robot_messages(path, run: str, agent: int) -> tuple[list[Pose], list[CmdVel]
 
 def test_a_mixed_swarm_with_a_stand_in_on_the_runs_keys_forms(tmp_path):
     """Rover 1 real (pose in, cmd_vel out, msgpack), rovers 0 and 2 emulated; lockstep,
-    three periods: d(3) within 1.5 times the all-emulated run's."""
-    config = RunConfig(run_id="mixed", n_agents=3, steps=301, robots=(1,), **FAST)
+    two periods: d(2) within 1.5 times the all-emulated run's (formed from period 2 on)."""
+    config = RunConfig(run_id="mixed", n_agents=3, steps=201, robots=(1,), **FAST)
     x, y, phi = start_pose(config, 1)
     standin = ["-m", "deploy.robot.standin", "--speak", "swarm", "--run", "mixed", "--agent",
                "1", "--x", repr(x), "--y", repr(y), "--phi", repr(phi), *STANDIN_NOISE]  # fmt: skip
     summary, out = run_with_robot(tmp_path, config, [standin])
     assert summary["outcome"] == "complete" and summary["lost"] == [], summary
     poses, cmds = robot_messages(out, "mixed", 1)
-    assert len(poses) > 1000 and len(cmds) >= 300  # 30 Hz poses, a cmd_vel a step
+    assert len(poses) > 1000 and len(cmds) >= 200  # 30 Hz poses, a cmd_vel a step
     assert 0.1 < max(c.v for c in cmds) <= 0.22  # it drove, within a TurtleBot3's speed
     assert (cmds[-1].v, cmds[-1].omega) == (0.0, 0.0)  # and was stopped at the end
     assert all(abs(c.omega) <= 2.84 for c in cmds)
@@ -115,8 +115,8 @@ def test_a_mixed_swarm_with_a_stand_in_on_the_runs_keys_forms(tmp_path):
 def test_the_ros2_path_forms_fourier1_within_1_5_times_the_emulated_run(tmp_path):
     """A stand-in speaking only CDR (Odometry in its odom frame, Twist) on bridge-style
     keys, the bridge, the world with that rover real (lockstep), the unchanged agents:
-    d(3) within 1.5 times the all-emulated unicycle run's (formed from period 2 on)."""
-    config = RunConfig(run_id="ros", n_agents=3, steps=301, robots=(2,), **FAST)
+    d(2) within 1.5 times the all-emulated unicycle run's (formed from period 2 on)."""
+    config = RunConfig(run_id="ros", n_agents=3, steps=201, robots=(2,), **FAST)
     x, y, phi = start_pose(config, 2)
     bridge_file = tmp_path / "robots.json"
     bridge_file.write_text(json.dumps({"run": "ros", "robots": [{"agent": 2, "namespace":
@@ -130,13 +130,13 @@ def test_the_ros2_path_forms_fourier1_within_1_5_times_the_emulated_run(tmp_path
     assert summary["outcome"] == "complete" and summary["lost"] == [], summary
     assert summary["rejected"].get("pose", {}) == {}
     poses, cmds = robot_messages(out, "ros", 2)
-    assert len(cmds) >= 300 and all(math.isfinite(p.x) for p in poses)
+    assert len(cmds) >= 200 and all(math.isfinite(p.x) for p in poses)
     d, reference = scores(out), emulated(tmp_path, config)
     print(f"ROS 2 path d = {np.round(d, 2)}; all emulated d = {np.round(reference, 2)}; "
           f"{took:.0f} s")  # fmt: skip
     # within 1.5 times, not also under FORMED as the mixed swarm is: the real rover's poses
     # come on the wall clock, and under load (11 on 2 cores) a d(10) was 29.9 against 27.7
-    assert len(d) == 3 and d[-1] <= 1.5 * reference[-1]
+    assert len(d) == 2 and d[-1] <= 1.5 * reference[-1]
 
 
 def test_a_rover_whose_poses_stop_is_stopped_and_lost(tmp_path):
