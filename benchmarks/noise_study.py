@@ -7,8 +7,9 @@ integrator and the unicycle (its defaults: docs/kinematics.md), at four noise le
 from none to clearly harmful, it runs every seed in-process (fourier1, the paper's
 settings, 1000 steps), scores the tenth period of the log with the evaluator (that
 period alone: d(10) as the whole evaluation gives it) and tables d(10), the formation
-error of the tenth period, as the median and the spread (min-max) over the seeds. The runs are spread over ``--workers`` processes (multiprocessing, spawn).
-The table is printed as Markdown and, with --out, written to that file.
+error of the tenth period, as the median and the spread (min-max) over the seeds. The
+runs are spread over ``--workers`` processes (multiprocessing, spawn). The table is
+printed as Markdown and, with --out, written to that file.
 --quick: 2 seeds, N = 3 only (a smoke run; the table is not the study).
 """
 

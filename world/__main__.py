@@ -64,10 +64,8 @@ def parse(argv: list[str] | None = None) -> WorldNodeConfig:
     if not 2 < args.recorder_lead <= 10**9:
         parser.error(f"--recorder-lead must lie in (2, 1e9] steps, got {args.recorder_lead}")
     run_config = config_option(parser, args.config)
-    if args.pace is not None:
-        problem = pace_problem(args.pace, run_config)
-        if problem:
-            parser.error(f"--pace: {problem}")
+    if args.pace is not None and (problem := pace_problem(args.pace, run_config)):
+        parser.error(f"--pace: {problem}")
     return WorldNodeConfig(
         run_config=run_config,
         bus=bus_config(parser, args),

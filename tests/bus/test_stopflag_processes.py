@@ -33,9 +33,11 @@ PROCESSES = 100
 def test_a_signal_inside_the_wait_stops_every_process(signum):
     procs = [
         subprocess.Popen(
-            [sys.executable, "-c", WAITER], stdin=subprocess.PIPE, stdout=subprocess.PIPE,
+            [sys.executable, "-c", WAITER],
+            stdin=subprocess.PIPE,
+            stdout=subprocess.PIPE,
             text=True,
-        )  # fmt: skip
+        )
         for _ in range(PROCESSES)
     ]
     try:
