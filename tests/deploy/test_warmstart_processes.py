@@ -49,17 +49,12 @@ def agents_running(out, launcher):
 
 
 def test_forked_agents_are_the_launchers_children_with_their_own_logs_and_restart(tmp_path):
-    # at least 15 s: the restarted agent 2 rejoins long before the end however fast the
-    # machine (flat out, on an idle machine 2,500 steps were over before it had opened its
-    # session)
+    # at least 15 s: the forked agents are checked and agent 2 is restarted and rejoins
+    # long before the end, however fast the machine (flat out, on an idle machine 2,500
+    # steps were over before it had opened its session)
     launcher, out = launch(tmp_path, "--steps", "750", "--pace", "50", "--restart", "agents")
-    held = None
     try:
         found = agents_running(out, launcher)
-        # the world waits for agent 0 (well within its 10 s lease) while the forked agents
-        # are checked and agent 2 is restarted: they must not end first
-        held = found["agent-0"].pid
-        os.kill(held, signal.SIGSTOP)
         parent = found["agents-parent"].pid
         for i in range(N):
             pid = found[f"agent-{i}"].pid
@@ -74,11 +69,8 @@ def test_forked_agents_are_the_launchers_children_with_their_own_logs_and_restar
             "agent-2 restarted",
         )
         assert stat(again)[1] == launcher.pid  # forked again, adopted again
-        os.kill(held, signal.SIGCONT)
         stdout, stderr = launcher.communicate(timeout=120)
     finally:
-        if held is not None and Path(f"/proc/{held}").exists():
-            os.kill(held, signal.SIGCONT)
         if launcher.poll() is None:
             launcher.kill()
             launcher.communicate()
