@@ -21,10 +21,12 @@ from conftest import (
     wait_for_processes,
 )
 
+from agents.runconfig import RunConfig
 from bus import keys
 from bus.messages import Event
 from bus.session import free_tcp_port, guest_config
 from bus.shell import open_when_ready
+from deploy.inproc import run_inproc
 from recorder.logfile.log import read_log
 
 pytestmark = pytest.mark.processes
@@ -144,9 +146,9 @@ def test_a_dead_recorder_fails_the_run(tmp_path):
 
 
 def test_a_restarted_recorder_keeps_the_run_going(tmp_path):
-    process, out = launch(
-        tmp_path, "--agents", "3", "--steps", "4000", "--restart", "recorder", "--no-eval"
-    )
+    # at least 5 s (--pace 200): the recorder is killed mid-run however fast the machine
+    process, out = launch(tmp_path, "--agents", "3", "--steps", "1000", "--pace", "200",
+                          "--restart", "recorder", "--no-eval")  # fmt: skip
     running(out, 3, process)
     first = pids(out)["recorder"]
     os.kill(first, signal.SIGKILL)
@@ -157,7 +159,7 @@ def test_a_restarted_recorder_keeps_the_run_going(tmp_path):
     log = read_log(out)
     assert not log.truncated
     ks = [s.k for s in log.states()]
-    assert ks[0] == 0 and ks[-1] == 4000  # what the killed one had not flushed is lost
+    assert ks[0] == 0 and ks[-1] == 1000  # what the killed one had not flushed is lost
     kinds = [Event.decode(m.data).kind for m in log.on(keys.event(log.config.run_id))]
     # recorder-lost went out while no recorder listened
     assert {"recorder-back", "recorder-segment", "run-end"} <= set(kinds)
@@ -202,9 +204,10 @@ def test_realtime_summary_gives_the_ticks(tmp_path):
 
 
 def test_a_restarted_agent_rejoins(tmp_path):
-    process, out = launch(
-        tmp_path, "--agents", "3", "--steps", "3000", "--restart", "agents", "--no-eval"
-    )
+    # at least 5 s (--pace 100): the restarted agent rejoins before the end however fast
+    # the machine (idle: 4 steps after it was lost)
+    process, out = launch(tmp_path, "--agents", "3", "--steps", "500", "--pace", "100",
+                          "--restart", "agents", "--no-eval")  # fmt: skip
     running(out, 3, process)
     first = pids(out)["agent-1"]
     os.kill(first, signal.SIGKILL)
@@ -283,9 +286,9 @@ def test_the_summary_counts_rejected_messages(tmp_path):
     """Garbage on the agents' keys: the world's and the agents' rejections are counted in
     the launcher's summary."""
     port = free_tcp_port()
-    process, out = launch(
-        tmp_path, "--steps", "6000", "--no-eval", "--endpoint", f"tcp/127.0.0.1:{port}"
-    )
+    # at least 6 s (--pace 200): the garbage comes mid-run however fast the machine
+    process, out = launch(tmp_path, "--steps", "1200", "--pace", "200", "--no-eval",
+                          "--endpoint", f"tcp/127.0.0.1:{port}")  # fmt: skip
     running(out, 3, process)
     run_id = read_log_config(out)
     with open_when_ready(guest_config(port, run_id), timeout=10) as session:  # admitted
@@ -319,3 +322,18 @@ def test_every_agent_lost_is_a_failed_run(tmp_path):
     assert "processes that died" in stderr and "Traceback" not in stderr
     assert not read_log(out).truncated
     assert not left_behind(procs(out))
+
+
+def test_a_paced_run_keeps_its_pace_and_its_states(tmp_path):
+    """--pace 50: step k starts no earlier than k / 50 s after step 0, so step 0 to step 99
+    takes at least 1.98 s (the summary's time), and the states are the in-process run's."""
+    process, out = launch(tmp_path, "--steps", "100", "--pace", "50", "--no-eval")
+    code, stdout, stderr = finish(process, timeout=60)
+    assert code == 0, (stdout, stderr)
+    took = re.search(r"100/100 steps in ([\d.]+) s \(", stdout)
+    assert took and float(took[1]) >= 1.975, stdout
+    config = RunConfig.from_file(logs_dir(out) / "run.json")
+    run_inproc(config, tmp_path / "inproc.mcap")
+    assert [s.encode() for s in read_log(out).states()] == [
+        s.encode() for s in read_log(tmp_path / "inproc.mcap").states()
+    ]
