@@ -49,12 +49,19 @@ def agents_running(out, launcher):
 
 
 def test_forked_agents_are_the_launchers_children_with_their_own_logs_and_restart(tmp_path):
-    # at least 15 s: the forked agents are checked and agent 2 is restarted and rejoins
-    # long before the end, however fast the machine (flat out, on an idle machine 2,500
-    # steps were over before it had opened its session)
+    # at least 15 s: the restarted agent 2 rejoins long before the end however fast the
+    # machine (flat out, on an idle machine 2,500 steps were over before it had opened its
+    # session)
     launcher, out = launch(tmp_path, "--steps", "750", "--pace", "50", "--restart", "agents")
+    held = None
     try:
         found = agents_running(out, launcher)
+        # the world waits for agent 0 (well within its 10 s lease) while the forked agents
+        # are checked and agent 2 is restarted: they must not end first, and agent 2's new
+        # process, back within that one step's wait, answers from the next step (the
+        # world once lost it again for the reading its dead process had)
+        held = found["agent-0"].pid
+        os.kill(held, signal.SIGSTOP)
         parent = found["agents-parent"].pid
         for i in range(N):
             pid = found[f"agent-{i}"].pid
@@ -69,8 +76,11 @@ def test_forked_agents_are_the_launchers_children_with_their_own_logs_and_restar
             "agent-2 restarted",
         )
         assert stat(again)[1] == launcher.pid  # forked again, adopted again
+        os.kill(held, signal.SIGCONT)
         stdout, stderr = launcher.communicate(timeout=120)
     finally:
+        if held is not None and Path(f"/proc/{held}").exists():
+            os.kill(held, signal.SIGCONT)
         if launcher.poll() is None:
             launcher.kill()
             launcher.communicate()
@@ -85,9 +95,12 @@ def test_forked_agents_are_the_launchers_children_with_their_own_logs_and_restar
     restarted = (logs / "agent-2.log").read_text()
     assert restarted.count("--- restarted by the launcher") == 1
     assert restarted.count("agent 2: answered") == 1  # the killed one said nothing more
-    states = read_log(out).states()
-    lost = next(s.k for s in states if not s.alive[2])
-    assert any(s.alive[2] for s in states if s.k > lost)  # the restarted agent rejoined
+    log = read_log(out)
+    losses = [e.kind for e in log.events() if e.agent == 2 and e.kind.startswith("agent-")]
+    # lost once and back once, within one step's wait or steps later; never lost again for
+    # the reading its dead process had, and answering to the end
+    assert losses == ["agent-lost", "agent-rejoined"], losses
+    assert log.states()[-1].alive[2]
 
 
 def test_a_sigkilled_launcher_leaves_no_forked_agent_and_no_warm_parent(tmp_path):

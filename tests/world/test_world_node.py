@@ -6,7 +6,7 @@ import pytest
 
 from agents.runconfig import RunConfig
 from world.__main__ import parse
-from world.node.clocks import step_time_summary
+from world.node.clocks import late_agents, step_time_summary
 from world.node.shell import exit_status
 from world.stats import tick_stats
 
@@ -49,3 +49,14 @@ def test_the_recorder_timeout_reaches_the_node_config(tmp_path):
     cfg = parse(["--config", str(tmp_path / "run.json"), "--recorder-timeout", "2.5"])
     assert cfg.recorder_timeout == 2.5 and cfg.wait_for_recorder
     assert parse(["--config", str(tmp_path / "run.json")]).recorder_timeout == 10.0
+
+
+def test_an_agent_that_rejoined_during_the_wait_is_not_late_for_its_reading():
+    """Agent 2's process died and a new one's token came back while the step waited (a
+    restart during a held step): the new process never had the reading; it answers from
+    the next step, not lost again for this one. Agent 1 did not answer: late."""
+    expected = {0: 7, 1: 7, 2: 7, 3: 7}
+    answered = {0: "cmd", 3: "cmd"}
+    assert late_agents(expected, answered, lost=set(), rejoined={2}) == [1]
+    assert late_agents(expected, answered, lost={1}, rejoined=set()) == [2]
+    assert late_agents(expected, answered, lost=set(), rejoined=set()) == [1, 2]

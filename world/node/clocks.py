@@ -88,6 +88,15 @@ class Clock(ABC):
         return self.engine.all_lost
 
 
+def late_agents(
+    expected: dict[int, int], answered: dict, lost: set[int], rejoined: set[int]
+) -> list[int]:
+    """The agents that a step's wait ends without an answer from, and that are lost for
+    it: not those lost already, nor those that rejoined during the wait (their process
+    is a new one, which never had this step's reading: it answers from the next step)."""
+    return [a for a in sorted(expected) if a not in answered and a not in lost | rejoined]
+
+
 class Lockstep(Clock):
     """Step k: the readings out, every live agent's answer in (at most ``step_timeout``),
     then the advance; the recorder kept within its lead. ``pace``: at most this many
@@ -174,15 +183,14 @@ class Lockstep(Clock):
         if took > step_timeout:
             outbox.event("stall", k, detail=f"step took {took:.1f} s")
             log(NAME, f"step {k} took {took:.1f} s, more than the step timeout")
-        self.presence.look(k)
-        for agent in sorted(expected):
-            if agent not in answered and agent not in self.presence.lost:
-                self.presence.lose(
-                    agent,
-                    k,
-                    "agent-timeout",
-                    f"no command for step {expected[agent]} within {step_timeout:g} s",
-                )
+        rejoined = self.presence.look(k)
+        for agent in late_agents(expected, answered, self.presence.lost, rejoined):
+            self.presence.lose(
+                agent,
+                k,
+                "agent-timeout",
+                f"no command for step {expected[agent]} within {step_timeout:g} s",
+            )
         return answered
 
     def _await_answers(self, step_timeout: float) -> dict[int, Command]:

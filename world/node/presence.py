@@ -85,9 +85,10 @@ class Presence:
         self.outbox.event(kind, k, agent, detail)
         self.rovers.stop_rover(agent, k)  # a real rover: stop it now
 
-    def look(self, k: int) -> None:
+    def look(self, k: int) -> set[int]:
         """Agents whose token went away since the last look are lost; lost ones whose
-        token is back rejoin (from this step's reading)."""
+        token is back rejoin (from this step's reading, or, looked at after a step's wait,
+        the next one's); the agents that rejoined."""
         inbox = self.inbox
         with inbox.changed:
             gone, inbox.gone = inbox.gone, set()
@@ -95,14 +96,15 @@ class Presence:
             back &= inbox.present
         for agent in sorted(gone):
             self.lose(agent, k, "agent-lost", "liveliness token gone")
-        for agent in sorted(back):
-            if agent in self.lost:
-                self.lost.discard(agent)
-                for loss in self.losses:
-                    if loss["agent"] == agent and loss["rejoined"] is None:
-                        loss["rejoined"] = k
-                self.engine.rejoin(agent)
-                self.outbox.event("agent-rejoined", k, agent, "liveliness token back")
+        rejoined = {agent for agent in back if agent in self.lost}
+        for agent in sorted(rejoined):
+            self.lost.discard(agent)
+            for loss in self.losses:
+                if loss["agent"] == agent and loss["rejoined"] is None:
+                    loss["rejoined"] = k
+            self.engine.rejoin(agent)
+            self.outbox.event("agent-rejoined", k, agent, "liveliness token back")
+        return rejoined
 
     def on_claim(self, query: zenoh.Query) -> None:
         """A process that Zenoh refused agent i's node id (another holds it) says so: it is
