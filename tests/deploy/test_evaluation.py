@@ -6,11 +6,10 @@ bit."""
 from __future__ import annotations
 
 import sys
-from pathlib import Path
 
 import pytest
+from summary_runs import summary_config, whole_log_scores
 
-from agents.runconfig import RunConfig
 from bus import keys
 from bus.messages import Telemetry, WorldState
 from deploy.evaluation import (
@@ -23,19 +22,7 @@ from deploy.evaluation import (
 )
 from deploy.inproc import run_inproc
 from deploy.scorer import ScorerProcess
-from recorder.evaluate.metric import evaluate_log
 from recorder.logfile.log import LogWriter, read_log
-
-
-def _config(**kw) -> RunConfig:
-    base = dict(run_id="ev", n_agents=4, method=2, beta="achievement-decrease", steps=450)
-    return RunConfig(**{**base, **kw})
-
-
-def _expected(path: Path) -> list[tuple[int, float]]:
-    scores = evaluate_log(read_log(path), workers=1).scores
-    chosen = sorted({0, len(scores) - 2, len(scores) - 1} - {-1})
-    return [(scores[j].period, scores[j].d) for j in chosen]
 
 
 def test_peek_step_reads_k_of_the_bus_messages_and_nothing_else():
@@ -58,13 +45,13 @@ def test_shown_periods_are_the_first_and_last_two_complete_ones():
 
 
 def test_the_tap_of_an_in_process_run_gives_the_whole_logs_scores(tmp_path):
-    config = _config()
+    config = summary_config()
     tap = SummaryTap(config)
     run_inproc(config, tmp_path / "run.mcap", watch=tap, viewing=False)
     assert tap.kept() is not None
     notes: list[str] = []
     scores = quick_scores(tmp_path / "run.mcap", tap=tap, note=notes.append)
-    assert list(scores.periods) == _expected(tmp_path / "run.mcap")
+    assert list(scores.periods) == whole_log_scores(tmp_path / "run.mcap")
     assert tap.scoring.used_early == (1, 3, 4)  # each scored while the run went on
     assert notes == [
         "d(s): scoring the first and the last two complete periods (--no-eval skips this)"
@@ -74,7 +61,7 @@ def test_the_tap_of_an_in_process_run_gives_the_whole_logs_scores(tmp_path):
 
 
 def test_a_period_missing_a_report_is_scored_from_the_whole_log(tmp_path):
-    config = _config()
+    config = summary_config()
     run_inproc(config, tmp_path / "run.mcap", viewing=False)
     dropped = keys.telemetry(config.run_id, 2)
     tap = SummaryTap(config)
@@ -94,11 +81,11 @@ def test_a_period_missing_a_report_is_scored_from_the_whole_log(tmp_path):
     assert score_early(config, states, 1) is None  # no phase at all: not early, no error
     scores = quick_scores(cut, tap=tap, note=lambda _t: None)
     assert tap.scoring.used_early == (3, 4)
-    assert list(scores.periods) == _expected(cut)
+    assert list(scores.periods) == whole_log_scores(cut)
 
 
 def test_a_log_with_a_missing_telemetry_message_is_scored_as_a_whole(tmp_path):
-    config = _config(steps=450)
+    config = summary_config(steps=450)
     run_inproc(config, tmp_path / "run.mcap", viewing=False)
     log = read_log(tmp_path / "run.mcap")
     dropped = keys.telemetry(config.run_id, 2)
@@ -109,32 +96,32 @@ def test_a_log_with_a_missing_telemetry_message_is_scored_as_a_whole(tmp_path):
                 out.write(m.topic, m.log_time, m.data)
     kept = summary_messages(read_log(cut).messages, config)
     assert kept is not None and kept[1] == [1, 3, 4]  # 4 lacks a report: the whole log
-    assert list(quick_scores(cut, note=lambda _t: None).periods) == _expected(cut)
+    assert list(quick_scores(cut, note=lambda _t: None).periods) == whole_log_scores(cut)
 
 
 def test_the_tap_knows_the_periods_before_the_run():
     for steps in (98, 99, 150, 199, 450, 10**9):
-        config = _config(steps=steps)
+        config = summary_config(steps=steps)
         expected = shown_periods(range(min(steps, 10**4) + 1), 100, steps)
         assert SummaryTap(config).periods == (expected if steps < 10**4 else [1, 10**7 - 1, 10**7])
-    assert SummaryTap(_config(n_agents=1001)).periods == []  # not scored: nothing kept
+    assert SummaryTap(summary_config(n_agents=1001)).periods == []  # not scored: nothing kept
 
 
 @pytest.mark.parametrize("steps", [99, 150])
 def test_short_runs(tmp_path, steps):
-    config = _config(steps=steps, n_agents=3)
+    config = summary_config(steps=steps, n_agents=3)
     tap = SummaryTap(config)
     run_inproc(config, tmp_path / "run.mcap", watch=tap, viewing=False)
     scores = quick_scores(tmp_path / "run.mcap", tap=tap, note=lambda _t: None)
-    assert list(scores.periods) == _expected(tmp_path / "run.mcap")
+    assert list(scores.periods) == whole_log_scores(tmp_path / "run.mcap")
 
 
 def test_a_scoring_process_that_cannot_start_leaves_the_scoring_here(tmp_path, monkeypatch):
-    config = _config(n_agents=3, steps=250)
+    config = summary_config(n_agents=3, steps=250)
     run_inproc(config, tmp_path / "run.mcap", viewing=False)
     monkeypatch.setattr(sys, "executable", str(tmp_path / "no-such-python"))
     notes: list[str] = []
     with ScorerProcess(note=notes.append) as scorer:
         scores = quick_scores(tmp_path / "run.mcap", scoring=scorer, note=lambda _t: None)
-    assert list(scores.periods) == _expected(tmp_path / "run.mcap")
+    assert list(scores.periods) == whole_log_scores(tmp_path / "run.mcap")
     assert len(notes) == 1 and "it could not start: No such file" in notes[0], notes

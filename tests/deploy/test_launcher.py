@@ -6,6 +6,7 @@ import signal
 import threading
 
 import pytest
+from launcher_run import run
 
 from agents.runconfig import RunConfig
 from bus.links import LinkTable
@@ -24,16 +25,6 @@ from deploy.summary import (
 )
 from deploy.swarm import why_it_died
 from recorder.logfile.log import read_log
-
-
-def run(argv, capsys):
-    """main(argv): (exit status, stdout, stderr)."""
-    try:
-        code = run_swarm.main(argv)
-    except SystemExit as exc:
-        code = exc.code
-    out = capsys.readouterr()
-    return code, out.out, out.err
 
 
 @pytest.fixture

@@ -4,22 +4,12 @@ OS process of its own; the other --inproc runs of tests/deploy/test_launcher.py 
 cannot move is a failed run."""
 
 import pytest
+from launcher_run import run
 
-from deploy import run_swarm
 from recorder.evaluate.metric import evaluate_log
 from recorder.logfile.log import read_log
 
 pytestmark = pytest.mark.processes
-
-
-def run(argv, capsys):
-    """main(argv): (exit status, stdout, stderr)."""
-    try:
-        code = run_swarm.main(argv)
-    except SystemExit as exc:
-        code = exc.code
-    out = capsys.readouterr()
-    return code, out.out, out.err
 
 
 @pytest.fixture
