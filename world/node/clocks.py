@@ -94,7 +94,8 @@ def late_agents(
     """The agents that a step's wait ends without an answer from, and that are lost for
     it: not those lost already, nor those that rejoined during the wait (their process
     is a new one, which never had this step's reading: it answers from the next step)."""
-    return [a for a in sorted(expected) if a not in answered and a not in lost | rejoined]
+    excused = lost | rejoined
+    return [a for a in sorted(expected) if a not in answered and a not in excused]
 
 
 class Lockstep(Clock):
