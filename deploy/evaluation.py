@@ -6,7 +6,9 @@ at N = 30 (3 s at N = 1000), so for the summary most of the cost used to be read
 log: decoding its 3,000 states and 90,000 telemetry messages (N = 30, 3000 steps) takes
 longer than scoring three periods. So only the messages of the three periods are decoded
 (``summary_messages``: their step is read from the payload's first bytes, without decoding
-it), and an in-process run hands them over as it writes them (``SummaryTap``), each
+it); a finished log's are found through its indexes (``indexed_summary_messages``: 0.19 s
+for the 26 MB log of a 3000-step swarm of 30, where reading it whole and picking them
+took 0.58 s); and an in-process run hands them over as it writes them (``SummaryTap``), each
 period scored as soon as it is written (``LocalScoring`` on threads here, or
 ``deploy.scorer.ScorerProcess`` in a process of its own). Both give exactly the scores
 that ``recorder.evaluate.metric.evaluate_log`` gives those periods of the whole log (the
@@ -23,13 +25,16 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Protocol
 
+import numpy as np
+
 from agents.runconfig import RunConfig
 from agents.shapes import shape_from_spec
 from bus import keys
 from bus.stopflag import Background
 from deploy.summary import Scores
 from recorder.errors import RecorderError
-from recorder.logfile.log import LogMessage, RunLog, read_log
+from recorder.logfile.indexed import IndexedLog, NotIndexed
+from recorder.logfile.log import LogMessage, LogReader, RunLog, read_log
 
 MAX_EVAL_AGENTS = 1000  # above it, a period takes seconds: say how to score it instead
 BIG_LOG_BYTES = 50_000_000  # above it, say that the log is being read
@@ -52,6 +57,24 @@ def peek_step(payload: bytes) -> int | None:
     if size is None or len(payload) < 4 + size:
         return None
     return int.from_bytes(payload[4 : 4 + size], "big")
+
+
+def peek_steps(heads: np.ndarray, sizes: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """``peek_step`` of many payloads at once, from their first 12 bytes (``heads``, one row
+    a payload, zeros past its end) and their sizes: (whether it reads, the step there)."""
+    first = heads[:, 3]
+    layout = (sizes >= 4) & (heads[:, 0] >= 0x80) & (heads[:, 0] <= 0x8F)
+    layout &= (heads[:, 1] == 0xA1) & (heads[:, 2] == ord("k"))
+    read = layout & (first < 0x80)
+    step = np.where(read, first, 0).astype(np.uint64)
+    for code, size in _INT.items():
+        here = layout & (first == code) & (sizes >= 4 + size)
+        value = np.zeros(len(heads), np.uint64)
+        for byte in range(size):  # big-endian
+            value = (value << np.uint64(8)) | heads[:, 4 + byte].astype(np.uint64)
+        step = np.where(here, value, step)
+        read |= here
+    return read, step
 
 
 def shown_periods(ks: Iterable[int], period: int, steps: int) -> list[int]:
@@ -78,6 +101,11 @@ def _data_topics(config: RunConfig) -> tuple[str, set[str]]:
     return keys.world_state(run), {keys.telemetry(run, i) for i in range(config.n_agents)}
 
 
+def _summary_topics(config: RunConfig) -> set[str]:
+    state, telemetry = _data_topics(config)
+    return {state, *telemetry}
+
+
 def summary_messages(
     messages: list[LogMessage], config: RunConfig
 ) -> tuple[list[LogMessage], list[int]] | None:
@@ -96,6 +124,28 @@ def summary_messages(
             if k is None or k in wanted:
                 kept.append(m)
     return kept, shown
+
+
+def indexed_summary_messages(path: Path) -> tuple[RunLog, list[int]] | None:
+    """``summary_messages`` of the whole log at ``path``, found through its indexes
+    (``recorder.logfile.indexed``): (a log of those messages, the periods); None where the
+    indexes cannot give them (a log cut short, say) or a state's step cannot be read
+    without decoding it. LogError if it is not a run log."""
+    try:
+        found = IndexedLog(path, _summary_topics, head=12)
+    except NotIndexed:
+        return None
+    config = found.config
+    state, telemetry = _data_topics(config)
+    read, step = peek_steps(found.heads, found.size)
+    numbers = np.array([found.topics.index(state)] if state in found.topics else [], np.int64)
+    states = np.isin(found.topic, numbers)
+    if not read[states].all():
+        return None
+    shown = shown_periods(step[states].tolist(), config.period, config.steps)
+    wanted = np.fromiter(_steps_of(shown, config.period), np.uint64)
+    kept = found.messages(~read | np.isin(step, wanted))
+    return RunLog(found.path, config, kept), shown
 
 
 @dataclass(frozen=True)
@@ -247,23 +297,15 @@ def summary_scores(
         return _scores_of(kept.config, [early[s] for s in kept.periods]), tuple(kept.periods)
     try:
         if kept is not None:
+            _check_size(kept.config, path)
             log, expected = RunLog(Path(path), kept.config, kept.messages), kept.periods
-            _check_size(log.config, path)
-            whole = None
         else:
-            whole = read_log(path, topics=metric_topics)
-            _check_size(whole.config, path)
-            log, expected = whole, None
-            subset = summary_messages(whole.messages, whole.config)
-            if subset is not None:
-                log = RunLog(whole.path, whole.config, subset[0], whole.truncated)
-                expected = subset[1]
+            _check_size(LogReader(path).config, path)
+            log, expected = _summary_log(path)
         chosen = _shown_periods(log, expected)
-        if chosen is None:
-            if whole is None:
-                whole = read_log(path, topics=metric_topics)
-            log = whole
-            chosen = _shown_periods(whole, None)
+        if chosen is None:  # the periods depend on messages of other steps
+            log = read_log(path, topics=metric_topics)
+            chosen = _shown_periods(log, None)
     except RecorderError as exc:
         raise EvaluationSkipped(f"d(s) not computed: {exc}") from exc
     config = log.config
@@ -279,6 +321,22 @@ def summary_scores(
     jobs = {p.index: Background(one, p, name="d(s)") for p in chosen if p.index not in used}
     scores = [early[p.index] if p.index in used else jobs[p.index].result() for p in chosen]
     return _scores_of(config, scores), used
+
+
+def _summary_log(path: Path) -> tuple[RunLog, list[int] | None]:
+    """(the messages of the periods the summary shows, those periods), through the log's
+    indexes or else from the whole log read; (the whole log, None) where the messages of
+    those periods cannot be picked out without decoding them."""
+    from recorder.evaluate.metric import metric_topics
+
+    subset = indexed_summary_messages(path)
+    if subset is not None:
+        return subset
+    whole = read_log(path, topics=metric_topics)
+    picked = summary_messages(whole.messages, whole.config)
+    if picked is None:
+        return whole, None
+    return RunLog(whole.path, whole.config, picked[0], whole.truncated), picked[1]
 
 
 def _shown_periods(log: RunLog, expected: list[int] | None) -> list | None:

@@ -332,7 +332,7 @@ def read_records(stream: IO[bytes]) -> Iterator[Record]:
             return
         start = pos + 9
         if opcode == _CHUNK:
-            data = _chunk_data(buf, start, end)
+            data = chunk_data(buf, start, end)
             if data is None:
                 yield from _by_reference(buf[pos:], stream)
                 return
@@ -381,7 +381,7 @@ def chunk_at(stream: IO[bytes], offset: int) -> list[Record]:
     if length > RECORD_LIMIT:
         raise RecordLengthLimitExceeded(opcode, length, RECORD_LIMIT)
     body = stream.read(length)
-    data = _chunk_data(body, 0, len(body)) if len(body) == length else None
+    data = chunk_data(body, 0, len(body)) if len(body) == length else None
     if data is None:
         raise McapError(f"the chunk at byte {offset} is cut or does not parse")
     records, rest = _chunk_records(data)
@@ -399,7 +399,7 @@ def _index_fits(buf: bytes, start: int, end: int) -> bool:
     return _INDEX_FIXED.size + -(-array_length // 16) * 16 <= end - start
 
 
-def _chunk_data(buf: bytes, start: int, end: int) -> bytes | None:
+def chunk_data(buf: bytes, start: int, end: int) -> bytes | None:
     """A chunk record's records, decompressed as the reference does (its errors raised);
     None if its fields do not fit its record or its compression name is not UTF-8."""
     fixed_end = start + _CHUNK_FIXED.size

@@ -5,8 +5,10 @@ bit."""
 
 from __future__ import annotations
 
+import struct
 import sys
 
+import numpy as np
 import pytest
 from summary_runs import summary_config, whole_log_scores
 
@@ -14,7 +16,9 @@ from bus import keys
 from bus.messages import Telemetry, WorldState
 from deploy.evaluation import (
     SummaryTap,
+    indexed_summary_messages,
     peek_step,
+    peek_steps,
     quick_scores,
     score_early,
     shown_periods,
@@ -33,6 +37,35 @@ def test_peek_step_reads_k_of_the_bus_messages_and_nothing_else():
     assert peek_step(state) == 300
     for other in (b"", b"\x81\xa1x\x01", b"\x81\xa1k\xa1a", b"\x92\x01\x02", b"\x81\xa1k\xcd\x01"):
         assert peek_step(other) is None
+
+
+def test_peek_steps_reads_what_peek_step_reads():
+    rng = np.random.default_rng(7)
+    payloads = [Telemetry(k=k, tau=0.5, fields={}).encode() for k in (0, 127, 128, 2**16, 2**40)]
+    payloads += [b"", b"\x81\xa1k", b"\x81\xa1k\x05", b"\x92\xa1k\x05", b"\x81\xa1j\x05"]
+    for code in (0xCC, 0xCD, 0xCE, 0xCF, 0xD0, 0x7F, 0xFF):  # each length, cut anywhere
+        for length in range(4, 14):
+            tail = rng.integers(0, 256, length - 4, dtype=np.uint8).tobytes()
+            payloads.append(bytes([0x80 + int(rng.integers(16)), 0xA1, ord("k"), code]) + tail)
+    payloads.append(b"\x81\xa1k\xcf" + struct.pack(">Q", 2**64 - 1))  # beyond int64
+    heads = np.array([list(p[:12].ljust(12, b"\0")) for p in payloads], np.uint8)
+    read, step = peek_steps(heads, np.array([len(p) for p in payloads]))
+    peeked = [int(k) if ok else None for ok, k in zip(read, step, strict=True)]
+    assert peeked == [peek_step(p) for p in payloads]
+
+
+def test_the_summary_s_messages_through_the_indexes_are_picked_from_the_whole_log(tmp_path):
+    config = summary_config(steps=450)
+    run_inproc(config, tmp_path / "run.mcap")
+    log, shown = indexed_summary_messages(tmp_path / "run.mcap")
+    whole = read_log(tmp_path / "run.mcap")
+    assert (log.messages, shown) == summary_messages(whole.messages, whole.config)
+    assert shown == [1, 3, 4] and log.config == config
+    data = (tmp_path / "run.mcap").read_bytes()
+    (tmp_path / "cut.mcap").write_bytes(data[: len(data) - 100])  # no footer: read as a whole
+    assert indexed_summary_messages(tmp_path / "cut.mcap") is None
+    scores = quick_scores(tmp_path / "cut.mcap", note=lambda _t: None)
+    assert list(scores.periods) == whole_log_scores(tmp_path / "cut.mcap")
 
 
 def test_shown_periods_are_the_first_and_last_two_complete_ones():

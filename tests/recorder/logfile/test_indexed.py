@@ -1,0 +1,149 @@
+"""recorder.logfile.indexed against read_log: the same messages of the topics asked for, in
+the same order, through the indexes of a finished log; NotIndexed for each file whose
+indexes cannot vouch for that (no summary, a record not where its index says, a message
+left out of the indexes, a chunk that does not decompress)."""
+
+from __future__ import annotations
+
+import io
+import json
+import struct
+
+import numpy as np
+import pytest
+from mcap.reader import make_reader
+from mcap.writer import Writer
+
+from agents.runconfig import RunConfig
+from bus import keys
+from deploy.inproc import run_inproc
+from recorder.evaluate.metric import metric_topics
+from recorder.logfile.indexed import IndexedLog, NotIndexed
+from recorder.logfile.log import LogWriter, read_log
+
+HEAD = 12
+NOT_THERE = "not where its index says"
+INDEX_HEAD = 15  # a message index record's opcode, length, channel and array length
+
+
+@pytest.fixture(scope="module")
+def logs(tmp_path_factory):
+    """A run log with its viewing channels, and its messages again in many small chunks."""
+    folder = tmp_path_factory.mktemp("logs")
+    run_inproc(RunConfig(run_id="ix", n_agents=3, steps=120), folder / "run.mcap")
+    log = read_log(folder / "run.mcap")
+    with LogWriter(folder / "chunked.mcap", log.config) as writer:
+        for i, m in enumerate(log.messages):
+            writer.write(m.topic, m.log_time, m.data)
+            if i % 150 == 149:
+                writer.flush()
+    return folder
+
+
+TOPICS = {
+    "metric": metric_topics,
+    "state": lambda config: {keys.world_state(config.run_id)},
+    "every": None,
+}
+
+
+@pytest.mark.parametrize("name", ["run", "chunked"])
+@pytest.mark.parametrize("topics", list(TOPICS))
+def test_the_messages_are_read_logs(logs, name, topics):
+    path = logs / f"{name}.mcap"
+    whole = read_log(path)
+    chosen = TOPICS[topics] or (lambda _config: {m.topic for m in whole.messages})
+    expected = [m for m in whole.messages if m.topic in chosen(whole.config)]
+    found = IndexedLog(path, chosen, head=HEAD)
+    assert len(found) == len(expected) > 0
+    assert found.config == whole.config
+    assert found.messages(np.ones(len(found), bool)) == expected
+    assert [found.topics[t] for t in found.topic] == [m.topic for m in expected]
+    assert found.log_time.tolist() == [m.log_time for m in expected]
+    assert found.size.tolist() == [len(m.data) for m in expected]
+    assert [bytes(h) for h in found.heads] == [m.data[:HEAD].ljust(HEAD, b"\0") for m in expected]
+    some = np.arange(len(found)) % 7 == 3  # a few messages of each chunk
+    assert found.messages(some) == [m for m, s in zip(expected, some, strict=True) if s]
+
+
+def changed(data: bytes, at: int, value: bytes) -> bytes:
+    return data[:at] + value + data[at + len(value) :]
+
+
+def damaged(data: bytes, config: RunConfig) -> dict[str, bytes]:
+    """The log's bytes with one thing wrong for its indexes, by what is wrong."""
+    summary = make_reader(io.BytesIO(data)).get_summary()
+    first = min(summary.chunk_indexes, key=lambda c: c.chunk_start_offset)
+
+    def index_of(topic: str) -> int:  # where the first chunk's message index of ``topic`` is
+        cid = next(c.id for c in summary.channels.values() if c.topic == topic)
+        return first.message_index_offsets[cid]
+
+    (summary_at,) = struct.unpack_from("<Q", data, len(data) - 8 - 20)  # the footer's field
+    state = index_of(keys.world_state(config.run_id))
+    telemetry = index_of(keys.telemetry(config.run_id, 1))
+    entry = state + INDEX_HEAD  # the first state's (log time, offset)
+    (offset,) = struct.unpack_from("<Q", data, entry + 8)
+    length, size = struct.unpack_from("<QxxI", data, telemetry + 1)
+    frame = first.chunk_start_offset + 9 + 8 * 3 + 4 + 4 + len(first.compression) + 8
+    chunk_end = first.chunk_start_offset + first.chunk_length
+    other = telemetry + INDEX_HEAD + 8  # another channel's message
+    short = changed(data, telemetry + 1, struct.pack("<Q", length - 16))
+    return {
+        "no summary": (data[:summary_at], "no summary"),
+        "an entry's offset moved": (
+            changed(data, entry + 8, struct.pack("<Q", offset + 1)),
+            NOT_THERE,
+        ),
+        "an entry at another channel's message": (
+            changed(data, entry + 8, data[other : other + 8]),
+            NOT_THERE,
+        ),
+        "an entry's log time changed": (changed(data, entry, struct.pack("<Q", 10**15)), NOT_THERE),
+        "an index's channel changed": (
+            changed(data, state + 9, struct.pack("<H", 60000)),
+            "message index at byte",
+        ),
+        "an index without its last entry": (
+            changed(short, telemetry + 11, struct.pack("<I", size - 16)),
+            "statistics count",
+        ),
+        "a chunk that does not decompress": (changed(data, frame, bytes(4)), "not decompress"),
+        "a record put between chunks": (
+            data[:chunk_end] + bytes(9) + data[chunk_end:],
+            "message index at byte",
+        ),
+    }
+
+
+@pytest.mark.parametrize("name", ["run", "chunked"])
+def test_a_log_whose_indexes_cannot_vouch_is_not_indexed(logs, name, tmp_path):
+    path = logs / f"{name}.mcap"
+    config = read_log(path).config
+    bad = tmp_path / "bad.mcap"
+    for why, (data, reason) in damaged(path.read_bytes(), config).items():
+        bad.write_bytes(data)
+        with pytest.raises(NotIndexed, match=reason):
+            IndexedLog(bad, metric_topics)
+            pytest.fail(f"{why}: read through its indexes")
+
+
+def test_a_log_of_messages_outside_chunks_is_not_indexed(logs, tmp_path):
+    log = read_log(logs / "run.mcap")
+    path = tmp_path / "flat.mcap"
+    with open(path, "wb") as f:
+        writer = Writer(f, use_chunking=False)
+        writer.start()
+        writer.add_metadata("run", {"config": json.dumps(log.config.to_wire())})
+        channels: dict[str, int] = {}
+        for m in log.messages:
+            if m.topic not in channels:
+                channels[m.topic] = writer.register_channel(m.topic, "msgpack", 0)
+            writer.add_message(channels[m.topic], m.log_time, m.data, m.log_time)
+        writer.finish()
+    assert (
+        read_log(path, topics=metric_topics).messages
+        == read_log(logs / "run.mcap", topics=metric_topics).messages
+    )
+    with pytest.raises(NotIndexed, match="statistics count"):
+        IndexedLog(path, metric_topics)
