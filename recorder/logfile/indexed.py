@@ -94,11 +94,8 @@ class IndexedLog:
             for j in np.unique(self.chunk[chosen]):
                 data, _ = _chunk_bytes(f, self.path, self._chunks[j])
                 for m in chosen[self.chunk[chosen] == j]:
-                    start = int(self.offset[m]) + _FIXED
-                    payload = data[start : start + int(self.size[m])]
-                    out.append(
-                        LogMessage(self.topics[self.topic[m]], int(self.log_time[m]), payload)
-                    )
+                    found = payload(data, int(self.offset[m]), int(self.size[m]))
+                    out.append(LogMessage(self.topics[self.topic[m]], int(self.log_time[m]), found))
         return out
 
 
@@ -126,57 +123,78 @@ def _chunk_bytes(f: IO[bytes], path: Path, chunk) -> tuple[bytes, bytes]:
 def _indexed(
     f: IO[bytes], path: Path, chunk, ids: dict[int, str], number: dict[int, int], head: int
 ) -> tuple[np.ndarray, ...]:
-    """(offsets, topic numbers, log times, payload sizes, heads) of one chunk's messages
-    of the channels in ``number``, ordered by offset, each checked against its record."""
+    """``checked_entries`` of the chunk that ``chunk`` (a chunk index) indexes."""
     data, buf = _chunk_bytes(f, path, chunk)
     where = chunk.chunk_start_offset
-    entries, cids = [], []
+    indexes = []
     for cid, at in chunk.message_index_offsets.items():
         if cid not in ids:
             raise NotIndexed(
                 f"{path}: the chunk at byte {where} has channel {cid}, not in the summary"
             )
-        if cid not in number:
-            continue
         p = at - where
-        if not chunk.chunk_length <= p <= len(buf) - _INDEX.size:
-            raise NotIndexed(f"{path}: channel {cid}'s message index is outside its chunk's")
-        opcode, length, channel, size = _INDEX.unpack_from(buf, p)
-        end = p + _INDEX.size + size
-        if (
-            opcode != _MESSAGE_INDEX
-            or channel != cid
-            or size % 16
-            or length != 6 + size
-            or end > len(buf)
-        ):
-            raise NotIndexed(f"{path}: channel {cid}'s message index at byte {at} does not parse")
-        entries.append(np.frombuffer(buf, "<u8", size // 8, p + _INDEX.size))
-        cids.append(cid)
-    if not entries:
+        if cid in number:
+            if not chunk.chunk_length <= p <= len(buf) - _INDEX.size:
+                raise NotIndexed(f"{path}: channel {cid}'s message index is outside its chunk's")
+            indexes.append((cid, index_entries(buf, p, len(buf), cid, f"{path}: byte {at}")))
+    return checked_entries(data, indexes, number, head, f"{path}: the chunk at byte {where}")
+
+
+def index_entries(buf: bytes, p: int, end: int, cid: int, where: str) -> np.ndarray:
+    """The (log time, offset) pairs, flat, of channel ``cid``'s message index record at
+    ``buf[p:]`` (it must end by ``end``); NotIndexed naming ``where`` if it is not one."""
+    opcode, length, channel, size = _INDEX.unpack_from(buf, p)
+    if opcode != _MESSAGE_INDEX or channel != cid or size % 16 or length != 6 + size:
+        raise NotIndexed(f"{where}: not a message index of channel {cid}")
+    if p + 9 + length > end:
+        raise NotIndexed(f"{where}: a message index that runs past its place")
+    return np.frombuffer(buf, "<u8", size // 8, p + _INDEX.size)
+
+
+def index_channel(buf: bytes, p: int) -> int:
+    """The channel of the message index record at ``buf[p:]``."""
+    return _INDEX.unpack_from(buf, p)[2]
+
+
+def checked_entries(
+    data: bytes,
+    indexes: list[tuple[int, np.ndarray]],
+    number: dict[int, int],
+    head: int,
+    where: str,
+) -> tuple[np.ndarray, ...]:
+    """(offsets, topic numbers, log times, payload sizes, heads) of the messages that
+    ``indexes`` (channel, ``index_entries``) give in decompressed chunk ``data``, ordered
+    by offset, each checked against its record there (a message of that channel and log
+    time, inside the chunk); NotIndexed naming ``where`` if one is not."""
+    if not indexes:
         return _empty(head)
-    counts = [len(e) // 2 for e in entries]
-    pairs = np.concatenate(entries).reshape(-1, 2)  # (log time, offset) a message
+    cids = [cid for cid, _ in indexes]
+    counts = [len(e) // 2 for _, e in indexes]
+    pairs = np.concatenate([e for _, e in indexes]).reshape(-1, 2)  # (log time, offset) each
     time, offset = pairs[:, 0], pairs[:, 1]
     channel = np.repeat(cids, counts)
     d = np.frombuffer(data, np.uint8)
-    if offset.max() > len(d) - _FIXED:
-        raise NotIndexed(f"{path}: a message index of the chunk at byte {where} points past it")
+    if len(offset) and offset.max() > len(d) - _FIXED:
+        raise NotIndexed(f"{where}: a message index points past the chunk")
     offset = offset.astype(np.int64)
     length = np.minimum(_u64(d, offset + 1), len(d)).astype(np.int64)  # no overflow below
     fits = (d[offset] == MESSAGE) & (length >= _FIXED - 9) & (length <= len(d) - 9 - offset)
     fits &= _gather(d, offset + 9, 2).view("<u2")[:, 0] == channel
     fits &= _u64(d, offset + _LOG_TIME) == time
     if not fits.all() or len(np.unique(offset)) != len(offset):
-        raise NotIndexed(
-            f"{path}: a message of the chunk at byte {where} is not where its index says"
-        )
+        raise NotIndexed(f"{where}: a message is not where its index says")
     order = np.argsort(offset, kind="stable")
     offset, size = offset[order], (length[order] - (_FIXED - 9)).astype(np.int64)
     heads = _gather(d, offset + _FIXED, head)
     heads[np.arange(head)[None, :] >= size[:, None]] = 0  # past the payload's end
     numbers = np.repeat([number[cid] for cid in cids], counts)[order]
     return offset, numbers, time[order].astype(np.int64), size, heads
+
+
+def payload(data: bytes, offset: int, size: int) -> bytes:
+    """The payload of the message record at ``offset`` of decompressed chunk ``data``."""
+    return data[offset + _FIXED : offset + _FIXED + size]
 
 
 def _gather(d: np.ndarray, starts: np.ndarray, width: int) -> np.ndarray:

@@ -234,7 +234,7 @@ class _View:
         return self._buf[start : start + n]
 
 
-def _parse(
+def parse_record(
     read: Callable[[ReadDataStream], McapRecord], buf: bytes, start: int, end: int, exact: bool
 ) -> McapRecord | None:
     """The record whose fields are ``buf[start:end]``, read by the reference's ``read``;
@@ -336,7 +336,7 @@ def read_records(stream: IO[bytes]) -> Iterator[Record]:
             if data is None:
                 yield from _by_reference(buf[pos:], stream)
                 return
-            records, rest = _chunk_records(data)
+            records, rest = chunk_records(data)
             if rest is not None:  # the reference from there on (raising: none of the chunk's)
                 records += _from_reference(_breakup(data[rest:]))
             yield from records
@@ -351,7 +351,7 @@ def read_records(stream: IO[bytes]) -> Iterator[Record]:
             channel_id, log_time = _MESSAGE.unpack_from(buf, start)
             yield (MESSAGE, channel_id, log_time, buf[start + _MESSAGE_FIXED : end])
         elif opcode in _READERS:
-            record = _parse(_READERS[opcode], buf, start, end, exact=False)
+            record = parse_record(_READERS[opcode], buf, start, end, exact=False)
             if record is None:
                 yield from _by_reference(buf[pos:], stream)
                 return
@@ -384,7 +384,7 @@ def chunk_at(stream: IO[bytes], offset: int) -> list[Record]:
     data = chunk_data(body, 0, len(body)) if len(body) == length else None
     if data is None:
         raise McapError(f"the chunk at byte {offset} is cut or does not parse")
-    records, rest = _chunk_records(data)
+    records, rest = chunk_records(data)
     if rest is not None:
         records += _from_reference(_breakup(data[rest:]))
     return records
@@ -436,7 +436,7 @@ def _past_zeros(data: bytes, p: int) -> int:
     return p + (q - p) // 9 * 9
 
 
-def _chunk_records(data: bytes) -> tuple[list[Record], int | None]:
+def chunk_records(data: bytes) -> tuple[list[Record], int | None]:
     """A decompressed chunk's channels and messages, and None; or those before the first
     record the reference would read otherwise (cut by the chunk's end, fields that do not
     fill it), and where that record starts."""
@@ -463,12 +463,12 @@ def _chunk_records(data: bytes) -> tuple[list[Record], int | None]:
                 return out, p
             append((MESSAGE, channel_id, log_time, data[p + 9 + _MESSAGE_FIXED : end]))
         elif opcode == CHANNEL:
-            channel = _parse(Channel.read, data, p + 9, end, exact=True)
+            channel = parse_record(Channel.read, data, p + 9, end, exact=True)
             if channel is None:
                 return out, p
             append((CHANNEL, channel.id, channel.topic))
         elif opcode == Opcode.SCHEMA:
-            if _parse(Schema.read, data, p + 9, end, exact=True) is None:
+            if parse_record(Schema.read, data, p + 9, end, exact=True) is None:
                 return out, p
         p = end
     return out, None

@@ -5,13 +5,11 @@ left out of the indexes, a chunk that does not decompress)."""
 
 from __future__ import annotations
 
-import io
 import json
-import struct
 
 import numpy as np
 import pytest
-from mcap.reader import make_reader
+from damaged_indexes import damaged
 from mcap.writer import Writer
 
 from agents.runconfig import RunConfig
@@ -22,8 +20,6 @@ from recorder.logfile.indexed import IndexedLog, NotIndexed
 from recorder.logfile.log import LogWriter, read_log
 
 HEAD = 12
-NOT_THERE = "not where its index says"
-INDEX_HEAD = 15  # a message index record's opcode, length, channel and array length
 
 
 @pytest.fixture(scope="module")
@@ -64,56 +60,6 @@ def test_the_messages_are_read_logs(logs, name, topics):
     assert [bytes(h) for h in found.heads] == [m.data[:HEAD].ljust(HEAD, b"\0") for m in expected]
     some = np.arange(len(found)) % 7 == 3  # a few messages of each chunk
     assert found.messages(some) == [m for m, s in zip(expected, some, strict=True) if s]
-
-
-def changed(data: bytes, at: int, value: bytes) -> bytes:
-    return data[:at] + value + data[at + len(value) :]
-
-
-def damaged(data: bytes, config: RunConfig) -> dict[str, bytes]:
-    """The log's bytes with one thing wrong for its indexes, by what is wrong."""
-    summary = make_reader(io.BytesIO(data)).get_summary()
-    first = min(summary.chunk_indexes, key=lambda c: c.chunk_start_offset)
-
-    def index_of(topic: str) -> int:  # where the first chunk's message index of ``topic`` is
-        cid = next(c.id for c in summary.channels.values() if c.topic == topic)
-        return first.message_index_offsets[cid]
-
-    (summary_at,) = struct.unpack_from("<Q", data, len(data) - 8 - 20)  # the footer's field
-    state = index_of(keys.world_state(config.run_id))
-    telemetry = index_of(keys.telemetry(config.run_id, 1))
-    entry = state + INDEX_HEAD  # the first state's (log time, offset)
-    (offset,) = struct.unpack_from("<Q", data, entry + 8)
-    length, size = struct.unpack_from("<QxxI", data, telemetry + 1)
-    frame = first.chunk_start_offset + 9 + 8 * 3 + 4 + 4 + len(first.compression) + 8
-    chunk_end = first.chunk_start_offset + first.chunk_length
-    other = telemetry + INDEX_HEAD + 8  # another channel's message
-    short = changed(data, telemetry + 1, struct.pack("<Q", length - 16))
-    return {
-        "no summary": (data[:summary_at], "no summary"),
-        "an entry's offset moved": (
-            changed(data, entry + 8, struct.pack("<Q", offset + 1)),
-            NOT_THERE,
-        ),
-        "an entry at another channel's message": (
-            changed(data, entry + 8, data[other : other + 8]),
-            NOT_THERE,
-        ),
-        "an entry's log time changed": (changed(data, entry, struct.pack("<Q", 10**15)), NOT_THERE),
-        "an index's channel changed": (
-            changed(data, state + 9, struct.pack("<H", 60000)),
-            "message index at byte",
-        ),
-        "an index without its last entry": (
-            changed(short, telemetry + 11, struct.pack("<I", size - 16)),
-            "statistics count",
-        ),
-        "a chunk that does not decompress": (changed(data, frame, bytes(4)), "not decompress"),
-        "a record put between chunks": (
-            data[:chunk_end] + bytes(9) + data[chunk_end:],
-            "message index at byte",
-        ),
-    }
 
 
 @pytest.mark.parametrize("name", ["run", "chunked"])
