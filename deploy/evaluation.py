@@ -6,20 +6,23 @@ at N = 30 (3 s at N = 1000), so for the summary most of the cost used to be read
 log: decoding its 3,000 states and 90,000 telemetry messages (N = 30, 3000 steps) takes
 longer than scoring three periods. So only the messages of the three periods are decoded
 (``summary_messages``: their step is read from the payload's first bytes, without decoding
-it); a finished log's are found through its indexes (``indexed_summary_messages``: 0.19 s
-for the 26 MB log of a 3000-step swarm of 30, where reading it whole and picking them
-took 0.58 s); and an in-process run hands them over as it writes them (``SummaryTap``), each
-period scored as soon as it is written (``LocalScoring`` on threads here, or
-``deploy.scorer.ScorerProcess`` in a process of its own). Both give exactly the scores
-that ``recorder.evaluate.metric.evaluate_log`` gives those periods of the whole log (the
-cases where they could differ, such as a missing telemetry message, fall back to
-decoding everything);
-``tests/deploy/test_evaluation.py`` checks it and ``benchmarks/bench_summary.py`` measures
-what the summary adds to a run.
+it). An in-process run hands them over as it writes them (``SummaryTap``), and a swarm's
+log is followed as the recorder writes it (``FollowedLog``, through the message indexes
+after each chunk: ``recorder.logfile.follow``), each period scored as soon as it is
+written (``LocalScoring`` on threads here, or ``deploy.scorer.ScorerProcess`` in a
+process of its own). Otherwise a finished log's are found through its summary's indexes
+(``indexed_summary_messages``: 0.19 s for the 26 MB log of a 3000-step swarm of 30, where
+reading it whole and picking them took 0.58 s). All give exactly the scores that
+``recorder.evaluate.metric.evaluate_log`` gives those periods of the whole log (the cases
+where they could differ, such as a missing telemetry message, fall back to decoding
+everything); ``tests/deploy/test_evaluation.py`` checks it and
+``benchmarks/bench_summary.py`` measures what the summary adds to a run.
 """
 
 from __future__ import annotations
 
+import functools
+import threading
 from collections.abc import Callable, Iterable
 from dataclasses import dataclass
 from pathlib import Path
@@ -33,11 +36,13 @@ from bus import keys
 from bus.stopflag import Background
 from deploy.summary import Scores
 from recorder.errors import RecorderError
+from recorder.logfile.follow import LogFollower
 from recorder.logfile.indexed import IndexedLog, NotIndexed
 from recorder.logfile.log import LogMessage, LogReader, RunLog, read_log
 
 MAX_EVAL_AGENTS = 1000  # above it, a period takes seconds: say how to score it instead
 BIG_LOG_BYTES = 50_000_000  # above it, say that the log is being read
+FOLLOW_SECONDS = 0.05  # how often a followed log is looked at for what has been written
 _INT = {0xCC: 1, 0xCD: 2, 0xCE: 4, 0xCF: 8}  # msgpack's unsigned integers: bytes that follow
 
 
@@ -136,7 +141,7 @@ def indexed_summary_messages(path: Path) -> tuple[RunLog, list[int]] | None:
     except NotIndexed:
         return None
     config = found.config
-    state, telemetry = _data_topics(config)
+    state = _data_topics(config)[0]
     read, step = peek_steps(found.heads, found.size)
     numbers = np.array([found.topics.index(state)] if state in found.topics else [], np.int64)
     states = np.isin(found.topic, numbers)
@@ -206,11 +211,12 @@ class SummaryTap:
         self.config = config
         self.scoring = scoring if scoring is not None else LocalScoring()
         self._state, telemetry = _data_topics(config)
-        self._topics = {self._state, *telemetry}
+        self.topics = frozenset({self._state, *telemetry})  # the topics it takes
         # states 0 .. steps, none missing (checked as they come); none kept if not scored
         total = 0 if config.n_agents > MAX_EVAL_AGENTS else (config.steps + 1) // config.period
         self.periods = sorted({1, total - 1, total} - {0, -1}) if total else []
         self._wanted = _steps_of(self.periods, config.period)
+        self._wanted_steps = np.fromiter(self._wanted, np.uint64, len(self._wanted))
         self._starts = {(s - 1) * config.period: s for s in self.periods}
         self._ends = {s * config.period: s for s in self.periods}
         self._marks: dict[int, int] = {}  # period -> index of its first message
@@ -219,7 +225,7 @@ class SummaryTap:
         self._regular = True  # every state in step order, each payload's step read
 
     def __call__(self, topic: str, log_time: int, payload: bytes) -> None:
-        if topic not in self._topics:
+        if topic not in self.topics:
             return
         k = peek_step(payload)
         if k is None:
@@ -238,11 +244,70 @@ class SummaryTap:
         if k in self._wanted:
             self.messages.append(LogMessage(topic, log_time, payload))
 
+    def select(
+        self, topics: list[str], numbers: np.ndarray, heads: np.ndarray, sizes: np.ndarray
+    ) -> np.ndarray:
+        """Which messages of a batch (``recorder.logfile.follow``: their topics' numbers in
+        ``topics``, their payloads' first 12 bytes and sizes) the tap must be given: its
+        states, and its telemetry whose step it keeps or cannot be read (the others it
+        would pass over)."""
+        read, step = peek_steps(heads, sizes)
+        mine = np.array([t in self.topics for t in topics], bool)[numbers]
+        state = np.array([t == self._state for t in topics], bool)[numbers]
+        return mine & (state | ~read | np.isin(step, self._wanted_steps))
+
     def kept(self) -> Kept | None:
         """The messages kept, if the run wrote what the tap assumed: the states of steps
         0 .. the last, in order, and every payload's step could be read; else None."""
         usable = bool(self.periods) and self._regular and self._next == self.config.steps + 1
         return Kept(self.config, self.messages, self.periods) if usable else None
+
+
+class FollowedLog:
+    """A swarm's log fed to a ``SummaryTap`` as the recorder writes it, on a thread
+    (``recorder.logfile.follow``, every ``poll`` seconds): the tap hands each of the
+    summary's periods to ``scoring`` as its steps come, as an in-process run's tap does,
+    so that only the last is left to score when the run ends."""
+
+    def __init__(
+        self, config: RunConfig, path: Path, scoring: Scoring, poll: float = FOLLOW_SECONDS
+    ) -> None:
+        self.tap = SummaryTap(config, scoring)
+        self.path = Path(path)
+        self._poll = poll
+        self._done = threading.Event()
+        self._job = Background(self._follow, name="follow")
+
+    def kept(self) -> Kept | None:
+        """Once the recorder has finished the log: what the tap kept, if the log was read
+        to its end and is this run's (else None: it is to be read again)."""
+        self._done.set()
+        return self.tap.kept() if self._job.result() else None
+
+    def _follow(self) -> bool:
+        """Feed the tap until the log's end is read (True) or the end of the run has been
+        asked for without it (False)."""
+        follower = None
+        try:
+            while True:
+                ending = self._done.is_set()
+                if follower is None and self.path.exists():
+                    follower = LogFollower(self.path, self.tap.topics)
+                if follower is not None:
+                    for m in follower.read(functools.partial(self.tap.select, follower.topics)):
+                        self.tap(m.topic, m.log_time, m.data)
+                    if follower.finished:  # is it still the log at ``path``, at the end?
+                        self._done.wait()
+                        same = follower.is_at(self.path)
+                        return same and LogReader(self.path).config == self.tap.config
+                if ending:
+                    return False
+                self._done.wait(self._poll)
+        except (RecorderError, OSError):  # NotIndexed, say: the log is read again
+            return False
+        finally:
+            if follower is not None:
+                follower.close()
 
 
 def score_early(config: RunConfig, messages: list[LogMessage], index: int):

@@ -220,6 +220,8 @@ def _scorer(args: argparse.Namespace):
 
 
 def _swarm(args: argparse.Namespace, config, out: Path, stop: SignalFlag, scoring) -> int:
+    if scoring is not None:  # the summary's periods scored from the log as it is written
+        scoring.follow(config, out)
     result = run_swarm(
         config,
         out,

@@ -1,8 +1,9 @@
 """The summary's d(s) scored in a process of its own, started as the run starts.
 
 The launcher starts it before the run (``ScorerProcess``): while the run goes, it imports
-the evaluator and loads its compiled kernels, and scores each period that an in-process
-run hands over as soon as the period is written. When the run ends it scores what is
+the evaluator and loads its compiled kernels, and scores each period as soon as it is
+written: handed over by an in-process run, or read from a swarm's log, which it follows
+as the recorder writes it (``ScorerProcess.follow``). When the run ends it scores what is
 left of the periods the summary shows (from the messages handed over, or from the log)
 and replies. So the launcher never imports numba, the run shares no GIL with the
 scoring, and what the summary adds to a run is mostly the last period's score
@@ -15,10 +16,13 @@ computed by the same code: a process that cannot start or fails leaves the scori
 Requests and replies are pickled tuples (both ends are this module, of one installation):
 
 - ``("period", config, messages, index)``: score period ``index`` from ``messages``; no reply.
+- ``("follow", config, path)``: follow the swarm's log at ``path`` as the recorder writes
+  it (``deploy.evaluation.FollowedLog``), its periods scored as they come; no reply.
 - ``("scores", path, kept, handed)``: reply ``("scores", Scores, used_early)``,
   ``("skipped", why)`` (``EvaluationSkipped``) or ``("failed", what)``. ``kept`` holds only
   the messages after the first ``handed``, which the periods handed over were: the process
-  puts them back in front (they are not pickled twice as the run ends).
+  puts them back in front (they are not pickled twice as the run ends). Without ``kept``,
+  the followed log's (if it is the one at ``path`` and was read to its end).
 
 At the end of its input the process leaves at once (``os._exit``): it has written its
 last reply, and the interpreter's teardown with numba loaded takes about 0.5 s, which the
@@ -39,7 +43,7 @@ from typing import BinaryIO, NoReturn
 
 from agents.runconfig import RunConfig
 from bus.stopflag import Background
-from deploy.evaluation import EvaluationSkipped, Kept, LocalScoring
+from deploy.evaluation import EvaluationSkipped, FollowedLog, Kept, LocalScoring
 from deploy.summary import Scores
 from recorder.logfile.log import LogMessage
 
@@ -81,6 +85,11 @@ class ScorerProcess:
         """Hand period ``index``'s messages over; it is scored at once."""
         if self._send(("period", config, messages, index)):
             self._handed += len(messages)
+
+    def follow(self, config: RunConfig, path: Path) -> None:
+        """Have the process follow the swarm's log at ``path`` as it is written, and score
+        the summary's periods as they come (``scores`` then takes what it kept)."""
+        self._send(("follow", config, Path(path).resolve()))
 
     def scores(
         self, path: Path, kept: Kept | None, stopped: Callable[[], bool] = lambda: False
@@ -152,6 +161,7 @@ def serve(requests: BinaryIO, replies: BinaryIO) -> int:
     """Answer the requests until the input ends (module doc)."""
     scoring = LocalScoring()
     handed: list[LogMessage] = []  # every message of the periods handed over, in order
+    followed: FollowedLog | None = None
     while True:
         try:
             request = pickle.load(requests)
@@ -161,8 +171,13 @@ def serve(requests: BinaryIO, replies: BinaryIO) -> int:
             scoring.period(*request[1:])
             handed.extend(request[2])
             continue
+        if request[0] == "follow":
+            followed = FollowedLog(*request[1:], scoring)
+            continue
         path, kept, count = request[1:]
-        if kept is not None:
+        if kept is None and followed is not None and followed.path == path:
+            kept = followed.kept()  # the log is finished: the rest of it is read
+        elif kept is not None:
             # what the launcher kept: what it handed over, then the rest (if the counts
             # differ, something was lost on the way: the log is read instead)
             messages = [*handed, *kept.messages] if count == len(handed) else None

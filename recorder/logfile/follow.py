@@ -21,6 +21,7 @@ chunk; a message not where its index says; counts that differ) raises ``NotIndex
 
 from __future__ import annotations
 
+import os
 import struct
 from collections import Counter
 from collections.abc import Callable, Container
@@ -89,6 +90,15 @@ class LogFollower:
 
     def close(self) -> None:
         self._file.close()
+
+    def is_at(self, path: Path) -> bool:
+        """Whether the file followed is still the one at ``path`` (not replaced)."""
+        try:
+            there = os.stat(path)
+        except OSError:
+            return False
+        here = os.fstat(self._file.fileno())
+        return (here.st_dev, here.st_ino) == (there.st_dev, there.st_ino)
 
     def read(self, select: Select) -> list[LogMessage]:
         """The messages ``select`` chooses of each chunk completed since the last call, in

@@ -1,14 +1,15 @@
-"""The runs that the summary's d(s) is tested on, and the whole log's scores of the
-periods it shows (recorder.evaluate.metric.evaluate_log), for test_evaluation.py and
-test_evaluation_processes.py."""
+"""The runs that the summary's d(s) is tested on, the whole log's scores of the periods it
+shows (recorder.evaluate.metric.evaluate_log), and a log written as a recorder writes it,
+for test_evaluation.py and test_evaluation_processes.py."""
 
 from __future__ import annotations
 
+import time
 from pathlib import Path
 
 from agents.runconfig import RunConfig
 from recorder.evaluate.metric import evaluate_log
-from recorder.logfile.log import read_log
+from recorder.logfile.log import LogWriter, read_log
 
 
 def summary_config(**kw) -> RunConfig:
@@ -21,3 +22,18 @@ def whole_log_scores(path: Path) -> list[tuple[int, float]]:
     scores = evaluate_log(read_log(path), workers=1).scores
     chosen = sorted({0, len(scores) - 2, len(scores) - 1} - {-1})
     return [(scores[j].period, scores[j].d) for j in chosen]
+
+
+def written_in_turn(src, dst, config, until=lambda: True, flush_every: int = 500) -> None:
+    """``src``'s messages written to ``dst`` as a recorder writes them (a chunk every
+    ``flush_every`` messages); once half are written, ``until()`` is waited for."""
+    messages = read_log(src).messages
+    with LogWriter(dst, config) as out:
+        for j, m in enumerate(messages, 1):
+            out.write(m.topic, m.log_time, m.data)
+            if j % flush_every == 0:
+                out.flush()
+            if j == len(messages) // 2:
+                deadline = time.monotonic() + 30
+                while not until() and time.monotonic() < deadline:
+                    time.sleep(0.01)

@@ -5,16 +5,19 @@ bit."""
 
 from __future__ import annotations
 
+import os
 import struct
 import sys
 
 import numpy as np
 import pytest
-from summary_runs import summary_config, whole_log_scores
+from summary_runs import summary_config, whole_log_scores, written_in_turn
 
 from bus import keys
 from bus.messages import Telemetry, WorldState
 from deploy.evaluation import (
+    FollowedLog,
+    LocalScoring,
     SummaryTap,
     indexed_summary_messages,
     peek_step,
@@ -158,3 +161,34 @@ def test_a_scoring_process_that_cannot_start_leaves_the_scoring_here(tmp_path, m
         scores = quick_scores(tmp_path / "run.mcap", scoring=scorer, note=lambda _t: None)
     assert list(scores.periods) == whole_log_scores(tmp_path / "run.mcap")
     assert len(notes) == 1 and "it could not start: No such file" in notes[0], notes
+
+
+def test_a_followed_log_is_scored_as_it_is_written(tmp_path):
+    config = summary_config()
+    run_inproc(config, tmp_path / "run.mcap", viewing=False)
+    scoring = LocalScoring()
+    followed = FollowedLog(config, tmp_path / "swarm.mcap", scoring, poll=0.01)
+    written_in_turn(
+        tmp_path / "run.mcap", tmp_path / "swarm.mcap", config, lambda: 1 in scoring._early
+    )
+    kept = followed.kept()
+    assert kept is not None and kept.periods == [1, 3, 4]
+    scores = scoring.scores(tmp_path / "swarm.mcap", kept)
+    assert scoring.used_early == (1, 3, 4)
+    assert list(scores.periods) == whole_log_scores(tmp_path / "swarm.mcap")
+
+
+def test_a_followed_log_cut_short_or_replaced_is_read_again(tmp_path):
+    config = summary_config(steps=250, n_agents=3)
+    run_inproc(config, tmp_path / "run.mcap", viewing=False)
+    data = (tmp_path / "run.mcap").read_bytes()
+    followed = FollowedLog(config, tmp_path / "cut.mcap", LocalScoring(), poll=0.01)
+    (tmp_path / "cut.mcap").write_bytes(data[: len(data) - 100])  # a killed recorder's
+    assert followed.kept() is None
+    followed = FollowedLog(config, tmp_path / "old.mcap", LocalScoring(), poll=0.01)
+    written_in_turn(tmp_path / "run.mcap", tmp_path / "old.mcap", config, flush_every=100)
+    os.replace(tmp_path / "run.mcap", tmp_path / "old.mcap")  # a new file at its path
+    assert followed.kept() is None
+    other = summary_config(steps=250, n_agents=3, seed=5)  # not the run's log
+    followed = FollowedLog(other, tmp_path / "old.mcap", LocalScoring(), poll=0.01)
+    assert followed.kept() is None

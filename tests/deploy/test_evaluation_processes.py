@@ -6,7 +6,7 @@ it (the tests of deploy.evaluation without a process are in test_evaluation.py).
 from __future__ import annotations
 
 import pytest
-from summary_runs import summary_config, whole_log_scores
+from summary_runs import summary_config, whole_log_scores, written_in_turn
 
 from bus import keys
 from deploy.evaluation import SummaryTap, peek_step, quick_scores
@@ -28,6 +28,17 @@ def test_the_scoring_process_gives_the_scores_of_this_one(tmp_path):
     with ScorerProcess() as scorer:  # no tap: it reads the log
         from_log = quick_scores(tmp_path / "run.mcap", scoring=scorer, note=lambda _t: None)
         assert from_log == scores and scorer.used_early == ()
+
+
+def test_the_scoring_process_scores_a_followed_log_as_it_is_written(tmp_path):
+    config = summary_config()
+    run_inproc(config, tmp_path / "run.mcap", viewing=False)
+    with ScorerProcess() as scorer:
+        scorer.follow(config, tmp_path / "swarm.mcap")
+        written_in_turn(tmp_path / "run.mcap", tmp_path / "swarm.mcap", config)
+        scores = quick_scores(tmp_path / "swarm.mcap", scoring=scorer, note=lambda _t: None)
+        assert scorer.used_early == (1, 3, 4)
+    assert list(scores.periods) == whole_log_scores(tmp_path / "swarm.mcap")
 
 
 def test_a_scoring_process_that_died_leaves_the_scoring_here(tmp_path):

@@ -1,7 +1,7 @@
-"""The launcher's --inproc runs that start the summary's scoring process (deploy.scorer, an
-OS process of its own; the other --inproc runs of tests/deploy/test_launcher.py give
---no-eval or --plot, which start none): d(s) is the evaluator's, and a run whose rovers
-cannot move is a failed run."""
+"""The launcher's runs that start the summary's scoring process (deploy.scorer, an OS process
+of its own; the other --inproc runs of tests/deploy/test_launcher.py give --no-eval or
+--plot, which start none): d(s) is the evaluator's, in process and from a swarm's log
+followed as the recorder writes it, and a run whose rovers cannot move is a failed run."""
 
 import pytest
 from launcher_run import run
@@ -18,8 +18,9 @@ def here(tmp_path, monkeypatch):
     return tmp_path
 
 
-def test_inproc_summary_says_it_scores_and_gives_the_evaluators_numbers(here, capsys):
-    code, out, err = run(["--inproc", "--steps", "300", "--no-progress"], capsys)
+@pytest.mark.parametrize("where", [["--inproc"], ["--agents", "3"]], ids=["inproc", "swarm"])
+def test_the_summary_says_it_scores_and_gives_the_evaluators_numbers(here, capsys, where):
+    code, out, err = run([*where, "--steps", "300", "--no-progress"], capsys)
     assert code == 0, err
     assert "d(s): scoring the first and the last two complete periods" in err
     log = next(here.glob("runs/*.mcap"))
