@@ -175,14 +175,14 @@ def serve(requests: BinaryIO, replies: BinaryIO) -> int:
             followed = FollowedLog(*request[1:], scoring)
             continue
         path, kept, count = request[1:]
-        if kept is None and followed is not None and followed.path == path:
-            kept = followed.kept()  # the log is finished: the rest of it is read
-        elif kept is not None:
+        if kept is not None:
             # what the launcher kept: what it handed over, then the rest (if the counts
             # differ, something was lost on the way: the log is read instead)
             messages = [*handed, *kept.messages] if count == len(handed) else None
             kept = None if messages is None else Kept(kept.config, messages, kept.periods)
         try:
+            if kept is None and followed is not None and followed.path == path:
+                kept = followed.kept()  # the log is finished: the rest of it is read
             reply = ("scores", scoring.scores(path, kept), scoring.used_early)
         except EvaluationSkipped as exc:
             reply = ("skipped", str(exc))
