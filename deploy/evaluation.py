@@ -74,6 +74,8 @@ def peek_steps(heads: np.ndarray, sizes: np.ndarray) -> tuple[np.ndarray, np.nda
     step = np.where(read, first, 0).astype(np.uint64)
     for code, size in _INT.items():
         here = layout & (first == code) & (sizes >= 4 + size)
+        if not here.any():
+            continue
         value = np.zeros(len(heads), np.uint64)
         for byte in range(size):  # big-endian
             value = (value << np.uint64(8)) | heads[:, 4 + byte].astype(np.uint64)

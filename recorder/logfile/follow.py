@@ -80,7 +80,7 @@ class LogFollower:
         self._chunk: bytes | None = None  # the last chunk record, its indexes still coming
         self._chunk_at = 0  # where it starts
         self._counted = False  # the statistics are read, and agree
-        self._indexes: list[tuple[int, np.ndarray]] = []
+        self._indexes: list[tuple[int, bytes, int]] = []  # its (channel, record, where)
 
     def __enter__(self) -> LogFollower:
         return self
@@ -124,8 +124,8 @@ class LogFollower:
                 if self._chunk is None:
                     raise NotIndexed(f"{self.path}: a message index with no chunk before it")
                 cid = index_channel(buf, p)
-                where = f"{self.path}: byte {self._pos + p}"
-                self._indexes.append((cid, index_entries(buf, p, end, cid, where)))
+                if cid in self._number or cid not in self._channels:  # wanted, or may be
+                    self._indexes.append((cid, buf[p:end], self._pos + p))
             else:
                 out += self._chunk_done(select)
                 self._take(opcode, buf, p, end)
@@ -182,24 +182,33 @@ class LogFollower:
             raise NotIndexed(f"{where} does not decompress ({exc})") from exc
         if data is None:
             raise NotIndexed(f"{where} does not parse")
-        if any(cid not in self._channels for cid, _ in indexes):  # its channel records
+        if any(cid not in self._channels for cid, _, _ in indexes):  # its channel records
             records, rest = chunk_records(data)
             if rest is not None:
                 raise NotIndexed(f"{where}: its records do not parse")
             for r in records:
                 if r[0] == CHANNEL:
                     self._channel(r[1], r[2])
-            if any(cid not in self._channels for cid, _ in indexes):
+            if any(cid not in self._channels for cid, _, _ in indexes):
                 raise NotIndexed(f"{where}: a message index of a channel it does not have")
-        wanted = [(cid, e) for cid, e in indexes if cid in self._number]
-        for cid, e in wanted:
-            self._counts[cid] += len(e) // 2
+        wanted = []
+        for cid, record, at in indexes:
+            if cid in self._number:
+                entries = index_entries(record, 0, len(record), cid, f"{self.path}: byte {at}")
+                self._counts[cid] += len(entries) // 2
+                wanted.append((cid, entries))
         offset, number, time, size, heads = checked_entries(
             data, wanted, self._number, self._head, where
         )
         chosen = np.flatnonzero(select(number, heads, size))
         topics = self.topics
         return [
-            LogMessage(topics[number[m]], int(time[m]), payload(data, int(offset[m]), int(size[m])))
-            for m in chosen
+            LogMessage(topics[n], t, payload(data, o, z))
+            for n, t, o, z in zip(
+                number[chosen].tolist(),
+                time[chosen].tolist(),
+                offset[chosen].tolist(),
+                size[chosen].tolist(),
+                strict=True,
+            )
         ]
