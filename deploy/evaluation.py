@@ -145,8 +145,7 @@ def indexed_summary_messages(path: Path) -> tuple[RunLog, list[int]] | None:
     config = found.config
     state = _data_topics(config)[0]
     read, step = peek_steps(found.heads, found.size)
-    numbers = np.array([found.topics.index(state)] if state in found.topics else [], np.int64)
-    states = np.isin(found.topic, numbers)
+    states = np.array([t == state for t in found.topics], bool)[found.topic]
     if not read[states].all():
         return None
     shown = shown_periods(step[states].tolist(), config.period, config.steps)
