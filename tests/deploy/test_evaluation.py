@@ -58,8 +58,8 @@ def test_peek_steps_reads_what_peek_step_reads():
 
 
 def test_the_summary_s_messages_through_the_indexes_are_picked_from_the_whole_log(tmp_path):
-    config = summary_config(steps=450)
-    run_inproc(config, tmp_path / "run.mcap")
+    config = summary_config(steps=450, n_agents=3)
+    run_inproc(config, tmp_path / "run.mcap", viewing=False)
     log, shown = indexed_summary_messages(tmp_path / "run.mcap")
     whole = read_log(tmp_path / "run.mcap")
     assert (log.messages, shown) == summary_messages(whole.messages, whole.config)
@@ -186,7 +186,11 @@ def test_a_followed_log_cut_short_or_replaced_is_read_again(tmp_path):
     (tmp_path / "cut.mcap").write_bytes(data[: len(data) - 100])  # a killed recorder's
     assert followed.kept() is None
     followed = FollowedLog(config, tmp_path / "old.mcap", LocalScoring(), poll=0.01)
-    written_in_turn(tmp_path / "run.mcap", tmp_path / "old.mcap", config, flush_every=100)
+
+    def opened() -> bool:  # the follower has the first file open
+        return bool(followed.tap.messages)
+
+    written_in_turn(tmp_path / "run.mcap", tmp_path / "old.mcap", config, opened, 100)
     os.replace(tmp_path / "run.mcap", tmp_path / "old.mcap")  # a new file at its path
     assert followed.kept() is None
     other = summary_config(steps=250, n_agents=3, seed=5)  # not the run's log
