@@ -57,14 +57,21 @@ def test_peek_steps_reads_what_peek_step_reads():
     assert peeked == [peek_step(p) for p in payloads]
 
 
-def test_the_summary_s_messages_through_the_indexes_are_picked_from_the_whole_log(tmp_path):
-    config = summary_config(steps=450, n_agents=3)
-    run_inproc(config, tmp_path / "run.mcap", viewing=False)
-    log, shown = indexed_summary_messages(tmp_path / "run.mcap")
-    whole = read_log(tmp_path / "run.mcap")
+@pytest.fixture(scope="module")
+def base(tmp_path_factory):
+    """A run of ``summary_config()`` without viewing channels, for the tests that only
+    read it or copy it."""
+    path = tmp_path_factory.mktemp("base") / "run.mcap"
+    run_inproc(summary_config(), path, viewing=False)
+    return path
+
+
+def test_the_summary_s_messages_through_the_indexes_are_picked_from_the_whole_log(base, tmp_path):
+    log, shown = indexed_summary_messages(base)
+    whole = read_log(base)
     assert (log.messages, shown) == summary_messages(whole.messages, whole.config)
-    assert shown == [1, 3, 4] and log.config == config
-    data = (tmp_path / "run.mcap").read_bytes()
+    assert shown == [1, 3, 4] and log.config == summary_config()
+    data = base.read_bytes()
     (tmp_path / "cut.mcap").write_bytes(data[: len(data) - 100])  # no footer: read as a whole
     assert indexed_summary_messages(tmp_path / "cut.mcap") is None
     scores = quick_scores(tmp_path / "cut.mcap", note=lambda _t: None)
@@ -96,14 +103,13 @@ def test_the_tap_of_an_in_process_run_gives_the_whole_logs_scores(tmp_path):
     assert file_only.periods == scores.periods
 
 
-def test_a_period_missing_a_report_is_scored_from_the_whole_log(tmp_path):
+def test_a_period_missing_a_report_is_scored_from_the_whole_log(base, tmp_path):
     config = summary_config()
-    run_inproc(config, tmp_path / "run.mcap", viewing=False)
     dropped = keys.telemetry(config.run_id, 2)
     tap = SummaryTap(config)
     cut = tmp_path / "cut.mcap"
     with LogWriter(cut, config) as out:
-        for m in read_log(tmp_path / "run.mcap").messages:
+        for m in read_log(base).messages:
             if not (m.topic == dropped and peek_step(m.data) == 40):  # in period 1
                 out.write(m.topic, m.log_time, m.data)
                 tap(m.topic, m.log_time, m.data)
@@ -120,10 +126,9 @@ def test_a_period_missing_a_report_is_scored_from_the_whole_log(tmp_path):
     assert list(scores.periods) == whole_log_scores(cut)
 
 
-def test_a_log_with_a_missing_telemetry_message_is_scored_as_a_whole(tmp_path):
-    config = summary_config(steps=450)
-    run_inproc(config, tmp_path / "run.mcap", viewing=False)
-    log = read_log(tmp_path / "run.mcap")
+def test_a_log_with_a_missing_telemetry_message_is_scored_as_a_whole(base, tmp_path):
+    config = summary_config()
+    log = read_log(base)
     dropped = keys.telemetry(config.run_id, 2)
     cut = tmp_path / "cut.mcap"
     with LogWriter(cut, config) as out:
@@ -163,14 +168,11 @@ def test_a_scoring_process_that_cannot_start_leaves_the_scoring_here(tmp_path, m
     assert len(notes) == 1 and "it could not start: No such file" in notes[0], notes
 
 
-def test_a_followed_log_is_scored_as_it_is_written(tmp_path):
+def test_a_followed_log_is_scored_as_it_is_written(base, tmp_path):
     config = summary_config()
-    run_inproc(config, tmp_path / "run.mcap", viewing=False)
     scoring = LocalScoring()
     followed = FollowedLog(config, tmp_path / "swarm.mcap", scoring, poll=0.01)
-    written_in_turn(
-        tmp_path / "run.mcap", tmp_path / "swarm.mcap", config, lambda: 1 in scoring._early
-    )
+    written_in_turn(base, tmp_path / "swarm.mcap", config, lambda: 1 in scoring._early)
     kept = followed.kept()
     assert kept is not None and kept.periods == [1, 3, 4]
     scores = scoring.scores(tmp_path / "swarm.mcap", kept)
@@ -178,10 +180,10 @@ def test_a_followed_log_is_scored_as_it_is_written(tmp_path):
     assert list(scores.periods) == whole_log_scores(tmp_path / "swarm.mcap")
 
 
-def test_a_followed_log_cut_short_or_replaced_is_read_again(tmp_path):
-    config = summary_config(steps=250, n_agents=3)
-    run_inproc(config, tmp_path / "run.mcap", viewing=False)
-    data = (tmp_path / "run.mcap").read_bytes()
+def test_a_followed_log_cut_short_or_replaced_is_read_again(base, tmp_path):
+    config = summary_config()
+    data = base.read_bytes()
+    (tmp_path / "run.mcap").write_bytes(data)
     followed = FollowedLog(config, tmp_path / "cut.mcap", LocalScoring(), poll=0.01)
     (tmp_path / "cut.mcap").write_bytes(data[: len(data) - 100])  # a killed recorder's
     assert followed.kept() is None
@@ -193,6 +195,6 @@ def test_a_followed_log_cut_short_or_replaced_is_read_again(tmp_path):
     written_in_turn(tmp_path / "run.mcap", tmp_path / "old.mcap", config, opened, 100)
     os.replace(tmp_path / "run.mcap", tmp_path / "old.mcap")  # a new file at its path
     assert followed.kept() is None
-    other = summary_config(steps=250, n_agents=3, seed=5)  # not the run's log
+    other = summary_config(seed=5)  # not the run's log
     followed = FollowedLog(other, tmp_path / "old.mcap", LocalScoring(), poll=0.01)
     assert followed.kept() is None
