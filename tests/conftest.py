@@ -7,7 +7,10 @@ directory on ``sys.path`` when it loads this file.
 
 from __future__ import annotations
 
+import atexit
+import gc
 import json
+import os
 import subprocess
 import sys
 import time
@@ -15,6 +18,8 @@ from collections.abc import Callable, Iterable
 from dataclasses import dataclass
 from pathlib import Path
 from typing import TypeVar
+
+import pytest
 
 T = TypeVar("T")
 
@@ -59,6 +64,40 @@ def pytest_ignore_collect(collection_path: Path, config) -> bool | None:
     each worker's collection: cryptography, imageio, their helpers)."""
     fast = " ".join(str(config.getoption("markexpr") or "").split()) == FAST_SET
     return True if fast and collection_path.name.endswith("_processes.py") else None
+
+
+def pytest_collection_finish(session) -> None:
+    """Move every object alive after collection (the modules, the test items) out of
+    the collector's reach: each full collection then walks only what the tests made since,
+    not the whole heap again (about 2 s of each run's CPU, half in each worker)."""
+    gc.freeze()
+
+
+def pytest_runtest_teardown(item, nextitem) -> None:
+    """After a file's last test (and its module fixtures' teardown): collect its garbage,
+    then freeze what survives it (the modules it imported, their caches), for the reason
+    above. What is frozen was alive: nothing is kept that the collector would have freed."""
+    if nextitem is None or nextitem.path != item.path:
+        gc.collect()
+        gc.freeze()
+
+
+@pytest.hookimpl(trylast=True)
+def pytest_unconfigure(config) -> None:
+    """An xdist worker, its results sent, exits without the interpreter's teardown (which
+    frees every object and module one by one: about 0.4 s of a worker that has loaded
+    numba and matplotlib, and the controller waits for it). Registered last, its exit
+    handler runs first: it runs every other handler once, flushes, and ends the process."""
+    if hasattr(config, "workerinput"):
+        atexit.register(_exit_after_handlers)
+
+
+def _exit_after_handlers() -> None:
+    atexit.unregister(_exit_after_handlers)
+    atexit._run_exitfuncs()  # the others, as the interpreter would run them after this one
+    for stream in (sys.stdout, sys.stderr):
+        stream.flush()
+    os._exit(0)  # a worker's own status: its failures went to the controller as results
 
 
 def pytest_collection_modifyitems(items: list) -> None:
