@@ -10,7 +10,9 @@ obvious reference (tests/test_import_statements.py holds the two to the same sta
 from __future__ import annotations
 
 import ast
-from collections.abc import Iterator
+import gc
+from collections.abc import Iterable, Iterator
+from pathlib import Path
 
 _BLOCKS = ("body", "handlers", "orelse", "finalbody", "cases")  # statements, in source order
 
@@ -29,3 +31,16 @@ def import_statements(tree: ast.AST) -> Iterator[ast.Import | ast.ImportFrom]:
             if isinstance(block, list):
                 inner += block
         stack += reversed(inner)
+
+
+def parsed(paths: Iterable[Path]) -> dict[Path, ast.Module]:
+    """{path: its syntax tree} of each file, parsed with the garbage collector paused: the
+    trees' nodes, made by the hundred thousand and all kept, would set off collections that
+    walk them again and again (about half the time of parsing the repository's modules)."""
+    was_enabled = gc.isenabled()
+    gc.disable()
+    try:
+        return {path: ast.parse(path.read_text(encoding="utf-8")) for path in paths}
+    finally:
+        if was_enabled:
+            gc.enable()

@@ -8,7 +8,7 @@ from pathlib import Path
 
 import pytest
 from conftest import LONGEST_FIRST
-from import_statements import import_statements
+from import_statements import import_statements, parsed
 
 TESTS = Path(__file__).resolve().parent
 
@@ -26,8 +26,7 @@ def module_marks_processes(tree: ast.Module) -> bool:
 @pytest.fixture(scope="module")
 def trees():
     """{path: its syntax tree}, every module of the test tree parsed once."""
-    paths = sorted(TESTS.rglob("*.py"))
-    return {path: ast.parse(path.read_text(encoding="utf-8")) for path in paths}
+    return parsed(sorted(TESTS.rglob("*.py")))
 
 
 def test_a_module_of_process_tests_is_named_for_it(trees):

@@ -14,7 +14,7 @@ import sys
 from pathlib import Path
 
 import pytest
-from import_statements import import_statements
+from import_statements import import_statements, parsed
 
 ROOT = Path(__file__).resolve().parents[2]
 LAYERS = ("bus", "agents", "world", "recorder", "deploy")  # each may import those before it
@@ -25,10 +25,9 @@ def module_name(path):
     return ".".join(parts[:-1] if parts[-1] == "__init__" else parts)
 
 
-def imported_modules(path):
-    """Every module an import statement of ``path`` names, wherever the statement is
+def imported_modules(tree):
+    """Every module an import statement of ``tree`` names, wherever the statement is
     (``from a import b`` names a and, if it is one, the module a.b)."""
-    tree = ast.parse(path.read_text(encoding="utf-8"))
     for node in import_statements(tree):
         if isinstance(node, ast.Import):
             yield from (alias.name for alias in node.names)
@@ -44,7 +43,9 @@ def modules():
 @pytest.fixture(scope="module")
 def imports():
     """{module: the modules it imports}, every module of the packages parsed once."""
-    return {name: list(imported_modules(path)) for name, path in modules().items()}
+    paths = modules()
+    trees = parsed(paths.values())
+    return {name: list(imported_modules(trees[path])) for name, path in paths.items()}
 
 
 def test_no_package_imports_a_package_above_it(imports):
