@@ -66,17 +66,24 @@ def pytest_ignore_collect(collection_path: Path, config) -> bool | None:
     return True if fast and collection_path.name.endswith("_processes.py") else None
 
 
-def pytest_collection_finish(session) -> None:
-    """Move every object alive after collection (the modules, the test items) out of
-    the collector's reach: each full collection then walks only what the tests made since,
-    not the whole heap again (about 2 s of each run's CPU, half in each worker)."""
+# The garbage collector: each of its full passes walks every object alive, and a worker
+# holds millions (the modules, the test items, numba's and matplotlib's caches), nearly all
+# alive to the end. gc.freeze() moves the objects alive now out of its reach: after each
+# module's collection (its imports), and after each test file (its module fixtures torn
+# down and its garbage collected first, so that only what survives it is frozen). Measured:
+# 2.8 s of GC over both workers of the fast set before, about 1 s after.
+
+
+def pytest_collectstart(collector) -> None:
     gc.freeze()
 
 
+def pytest_collection_finish(session) -> None:
+    gc.freeze()
+
+
+@pytest.hookimpl(trylast=True)  # after the runner's teardown of the module's fixtures
 def pytest_runtest_teardown(item, nextitem) -> None:
-    """After a file's last test (and its module fixtures' teardown): collect its garbage,
-    then freeze what survives it (the modules it imported, their caches), for the reason
-    above. What is frozen was alive: nothing is kept that the collector would have freed."""
     if nextitem is None or nextitem.path != item.path:
         gc.collect()
         gc.freeze()
