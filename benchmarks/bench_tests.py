@@ -14,7 +14,9 @@ cores the wall clock is mostly noise, the CPU seconds less so. Bar: the fast set
 
 ``--against REV``: a clone of this repository at REV (its committed files) in a temporary
 folder, the evaluator's kernels compiled there (``python -m recorder.evaluate.warm``, as
-the install does), and each command run there and here in turn, the order alternating,
+the install does), the fast set run once in each place first (the bytecode caches of
+every module the tests import, warm in both), and each command run there and here in
+turn, the order alternating,
 with the same interpreter (``python -m`` finds the packages of the folder it runs in);
 the ratio REV / here of each median. A missed bar is a figure: the exit status is 1 only
 if a test run fails, or with --strict if the bar is missed.
@@ -76,8 +78,13 @@ def main(argv: list[str] | None = None) -> int:
         places = {"here": ROOT}
         try:
             if args.against:
-                places[args.against] = checkout(args.against, Path(tmp))
-            timed(COMMANDS["collect"], ROOT)  # bytecode caches and the disk, warm
+                # a commit, not a name: a clone has no local branch "main" to detach at
+                rev = subprocess.run(["git", "-C", str(ROOT), "rev-parse", "--verify",
+                                      f"{args.against}^{{commit}}"], capture_output=True,
+                                     text=True, check=True).stdout.strip()  # fmt: skip
+                places[args.against] = checkout(rev, Path(tmp))
+            for cwd in places.values():  # bytecode caches (the modules tests import too), warm
+                timed(COMMANDS["fast"], cwd)
             results: dict[tuple[str, str], list] = {}
             for name, cmd in COMMANDS.items():
                 for j in range(runs):
