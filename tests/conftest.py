@@ -7,7 +7,10 @@ directory on ``sys.path`` when it loads this file.
 
 from __future__ import annotations
 
+import atexit
+import gc
 import json
+import os
 import subprocess
 import sys
 import time
@@ -15,6 +18,8 @@ from collections.abc import Callable, Iterable
 from dataclasses import dataclass
 from pathlib import Path
 from typing import TypeVar
+
+import pytest
 
 T = TypeVar("T")
 
@@ -59,6 +64,47 @@ def pytest_ignore_collect(collection_path: Path, config) -> bool | None:
     each worker's collection: cryptography, imageio, their helpers)."""
     fast = " ".join(str(config.getoption("markexpr") or "").split()) == FAST_SET
     return True if fast and collection_path.name.endswith("_processes.py") else None
+
+
+# The garbage collector: each of its full passes walks every object alive, and a worker
+# holds millions (the modules, the test items, numba's and matplotlib's caches), nearly all
+# alive to the end. gc.freeze() moves the objects alive now out of its reach: after each
+# module's collection (its imports), and after each test file (its module fixtures torn
+# down and its garbage collected first, so that only what survives it is frozen). Measured:
+# 2.8 s of GC over both workers of the fast set before, about 1 s after.
+
+
+def pytest_collectstart(collector) -> None:
+    gc.freeze()
+
+
+def pytest_collection_finish(session) -> None:
+    gc.freeze()
+
+
+@pytest.hookimpl(trylast=True)  # after the runner's teardown of the module's fixtures
+def pytest_runtest_teardown(item, nextitem) -> None:
+    if nextitem is None or nextitem.path != item.path:
+        gc.collect()
+        gc.freeze()
+
+
+@pytest.hookimpl(trylast=True)
+def pytest_unconfigure(config) -> None:
+    """An xdist worker, its results sent, exits without the interpreter's teardown (which
+    frees every object and module one by one: about 0.4 s of a worker that has loaded
+    numba and matplotlib, and the controller waits for it). Registered last, its exit
+    handler runs first: it runs every other handler once, flushes, and ends the process."""
+    if hasattr(config, "workerinput"):
+        atexit.register(_exit_after_handlers)
+
+
+def _exit_after_handlers() -> None:
+    atexit.unregister(_exit_after_handlers)
+    atexit._run_exitfuncs()  # the others, as the interpreter would run them after this one
+    for stream in (sys.stdout, sys.stderr):
+        stream.flush()
+    os._exit(0)  # a worker's own status: its failures went to the controller as results
 
 
 def pytest_collection_modifyitems(items: list) -> None:
