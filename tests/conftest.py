@@ -47,11 +47,16 @@ LONGEST_FIRST = (
     "deploy/test_isolation_processes.py",
     "deploy/test_paper_processes.py",
     "recorder/view/test_render.py",
+    "deploy/test_evaluation.py",
+    "recorder/evaluate/test_evaluate.py",
+    "recorder/evaluate/test_metric.py",
+    "recorder/evaluate/test_evaluate_faults.py",
     "deploy/test_sweep.py",
     "deploy/test_swarm_equivalence.py",
-    "recorder/evaluate/test_evaluate.py",
+    "deploy/test_inproc.py",
     "agents/test_examples.py",
-    "recorder/evaluate/test_evaluate_faults.py",
+    "recorder/logfile/test_mcap_reader.py",
+    "deploy/test_launcher.py",
 )
 
 #: the README's fast set; a module of process tests (``*_processes.py``, every test in it
