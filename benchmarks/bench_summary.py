@@ -26,6 +26,7 @@ only if a run fails, or with --strict.
 from __future__ import annotations
 
 import argparse
+import math
 import os
 import statistics
 import subprocess
@@ -47,17 +48,29 @@ def timed(cmd: list[str], env: dict[str, str] | None = None, cwd: Path = ROOT) -
 
 def timed_cpu(
     cmd: list[str], env: dict[str, str] | None = None, cwd: Path = ROOT
-) -> tuple[float, float]:
-    """(wall, CPU) seconds of ``cmd`` and every process it waited for; RuntimeError naming
-    its exit status and stderr if it fails."""
+) -> tuple[float, float, float | None]:
+    """(wall, CPU, tail) seconds of ``cmd`` and every process it waited for; the tail: from
+    the launcher's ``done:`` line (the run is over) to its exit, None without that line.
+    RuntimeError naming its exit status and output if it fails."""
     cpu0 = children_cpu()
     start = time.perf_counter()
-    done = subprocess.run(cmd, cwd=cwd, capture_output=True, text=True, env=env)
-    seconds = time.perf_counter() - start
-    if done.returncode != 0:
-        said = (done.stdout.strip() + "\n" + done.stderr.strip()).strip()[-800:]
-        raise RuntimeError(f"{' '.join(cmd[1:])}: exit {done.returncode}: {said}")
-    return seconds, children_cpu() - cpu0
+    done_at = None
+    lines = []
+    with tempfile.TemporaryFile("w+") as err:
+        with subprocess.Popen(
+            cmd, cwd=cwd, env=env, stdout=subprocess.PIPE, stderr=err, text=True
+        ) as process:
+            for line in process.stdout:
+                if done_at is None and line.startswith("done:"):
+                    done_at = time.perf_counter()
+                lines.append(line)
+        end = time.perf_counter()
+        if process.returncode != 0:
+            err.seek(0)
+            said = ("".join(lines).strip() + "\n" + err.read().strip()).strip()[-800:]
+            raise RuntimeError(f"{' '.join(cmd[1:])}: exit {process.returncode}: {said}")
+    tail = None if done_at is None else end - done_at
+    return end - start, children_cpu() - cpu0, tail
 
 
 def run_cmd(
@@ -75,6 +88,7 @@ def summary_cost(case: str, folder: Path, steps: int, pairs: int, roots: dict[st
     inproc = case == "inproc"
     ratios: dict[str, list[float]] = {where: [] for where in roots}
     cpu_ratios: dict[str, list[float]] = {where: [] for where in roots}
+    tails: dict[str, list[float]] = {where: [] for where in roots}  # d(s)'s, after the run
     tags = {where: n for n, where in enumerate(roots)}  # in the logs' names
     for where, root in roots.items():  # numba's cache in place
         warm = run_cmd(folder, f"{case}-warm-{tags[where]}", inproc, 300, True, root)
@@ -94,12 +108,16 @@ def summary_cost(case: str, folder: Path, steps: int, pairs: int, roots: dict[st
             }
             ratios[where].append(took[True][0] / took[False][0])
             cpu_ratios[where].append(took[True][1] / took[False][1])
+            with_eval, without = took[True][2], took[False][2]
+            tails[where].append(
+                math.nan if with_eval is None or without is None else with_eval - without
+            )
             label = "" if len(roots) == 1 else f" {where}"
             print(
                 f"  pair {j + 1}{label}: {took[True][0]:.2f} s with d(s), {took[False][0]:.2f} s "
                 f"without: {ratios[where][-1]:.2f}x; CPU {took[True][1]:.2f} s against "
-                f"{took[False][1]:.2f} s: {cpu_ratios[where][-1]:.2f}x "
-                f"(load {os.getloadavg()[0]:.1f})"
+                f"{took[False][1]:.2f} s: {cpu_ratios[where][-1]:.2f}x; after the run "
+                f"{tails[where][-1]:.2f} s more (load {os.getloadavg()[0]:.1f})"
             )
     ratio = statistics.median(ratios["here"])
     record(
@@ -109,17 +127,24 @@ def summary_cost(case: str, folder: Path, steps: int, pairs: int, roots: dict[st
         baseline="the bar",
         baseline_value=BARS[case],
     )
+    record(
+        f"{case} run: what d(s) adds after the run's done line, N = 30, {steps} steps",
+        statistics.median(tails["here"]),
+        "s",
+    )
     for where in roots:
         if where != "here":
             print(
                 f"  {where}: median {statistics.median(ratios[where]):.2f}x; CPU time "
-                f"{statistics.median(cpu_ratios[where]):.2f}x"
+                f"{statistics.median(cpu_ratios[where]):.2f}x; after the run "
+                f"{statistics.median(tails[where]):.2f} s"
             )
     verdict = "ok" if ratio <= BARS[case] else "SLOW"
     print(
         f"  median {ratio:.2f}x ({verdict}: the bar is {BARS[case]:.2f}x); CPU time "
         f"{statistics.median(cpu_ratios['here']):.2f}x (what the wall-clock ratio tends to on "
-        "an idle machine, less what the thread overlaps)"
+        "an idle machine, less what the thread overlaps); after the run "
+        f"{statistics.median(tails['here']):.2f} s"
     )
     return ratio
 
