@@ -79,6 +79,14 @@ def pytest_ignore_collect(collection_path: Path, config) -> bool | None:
 # 2.8 s of GC over both workers of the fast set before, about 1 s after.
 
 
+def pytest_configure(config) -> None:
+    """Young collections 30 times rarer than the default (every 20,000 allocations, not
+    700): the tests allocate in bursts (a run's messages, a log's records) that live until
+    the test ends. Measured in turns against the default: the fast set 0.45 CPU-s less."""
+    gc.set_threshold(20_000, 20, 20)
+    gc.freeze()
+
+
 def pytest_collectstart(collector) -> None:
     gc.freeze()
 
