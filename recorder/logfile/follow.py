@@ -60,15 +60,16 @@ Select = Callable[[np.ndarray, np.ndarray, np.ndarray], np.ndarray]
 
 
 class LogFollower:
-    """Follows the log at ``path`` (its messages of ``topics``; ``topics``: the topics
-    found so far, which ``select``'s topic numbers index); ``head``: the payload bytes
-    ``select`` is shown. Use as a context manager (the file is closed on exit)."""
+    """Follows the log at ``path`` for its messages on the topics in ``wanted``;
+    ``topics`` lists those found so far, in the order found (``select``'s topic numbers
+    index it); ``head``: how many payload bytes ``select`` is shown. Use as a context
+    manager (the file is closed on exit)."""
 
-    def __init__(self, path: str | Path, topics: Container[str], head: int = 12) -> None:
+    def __init__(self, path: str | Path, wanted: Container[str], head: int = 12) -> None:
         self.path = Path(path)
         self.topics: list[str] = []
         self.finished = False  # the footer is read and every count agrees with the statistics
-        self._wanted = topics
+        self._wanted = wanted
         self._head = head
         self._file = open(self.path, "rb")  # noqa: SIM115 (closed by close or on exit)
         self._buf = b""  # the bytes read and not yet taken, from ``_pos`` on
