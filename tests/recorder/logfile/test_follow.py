@@ -11,28 +11,19 @@ import numpy as np
 import pytest
 from damaged_indexes import damaged
 from mcap.writer import Writer
+from run_logs import write_run_logs
 
-from agents.runconfig import RunConfig
 from bus import keys
-from deploy.inproc import run_inproc
 from recorder.evaluate.metric import metric_topics
 from recorder.logfile.follow import LogFollower
 from recorder.logfile.indexed import NotIndexed
-from recorder.logfile.log import LogWriter, read_log
+from recorder.logfile.log import read_log
 
 
 @pytest.fixture(scope="module")
 def logs(tmp_path_factory):
     """A run log with its viewing channels, and its messages again in many small chunks."""
-    folder = tmp_path_factory.mktemp("logs")
-    run_inproc(RunConfig(run_id="fo", n_agents=3, steps=120), folder / "run.mcap")
-    log = read_log(folder / "run.mcap")
-    with LogWriter(folder / "chunked.mcap", log.config) as writer:
-        for i, m in enumerate(log.messages):
-            writer.write(m.topic, m.log_time, m.data)
-            if i % 150 == 149:
-                writer.flush()
-    return folder
+    return write_run_logs(tmp_path_factory.mktemp("logs"), "fo")
 
 
 def followed(data: bytes, path, topics, select, pieces) -> tuple[list, list[bool]]:

@@ -14,13 +14,12 @@ from mcap.opcode import Opcode
 from mcap.records import Chunk, Message
 from mcap.stream_reader import StreamReader
 from mcap.writer import CompressionType, IndexType, Writer
+from run_logs import NAMES, write_run_logs
 
 import recorder.logfile.mcap_reader as mcap_reader
-from agents.runconfig import RunConfig
 from bus import keys
-from deploy.inproc import run_inproc
 from recorder.errors import LogError
-from recorder.logfile.log import LogReader, LogWriter, read_log
+from recorder.logfile.log import LogReader
 from recorder.logfile.mcap_reader import CHANNEL, MESSAGE, METADATA, read_records, reference_records
 
 # what LogReader turns into ``truncated`` or "not an MCAP log"
@@ -111,15 +110,8 @@ def chunk_starts(data: bytes) -> list[int]:
 @pytest.fixture(scope="module")
 def run_logs(tmp_path_factory):
     """A run log of the project, and its messages again in a log flushed into many chunks."""
-    folder = tmp_path_factory.mktemp("logs")
-    run_inproc(RunConfig(run_id="mr", n_agents=3, steps=120), folder / "run.mcap")
-    log = read_log(folder / "run.mcap")
-    with LogWriter(folder / "chunked.mcap", log.config) as writer:
-        for i, m in enumerate(log.messages):
-            writer.write(m.topic, m.log_time, m.data)
-            if i % 150 == 149:
-                writer.flush()
-    return {name: (folder / f"{name}.mcap").read_bytes() for name in ("run", "chunked")}
+    folder = write_run_logs(tmp_path_factory.mktemp("logs"), "mr")
+    return {name: (folder / f"{name}.mcap").read_bytes() for name in NAMES}
 
 
 def test_a_run_log_reads_as_the_reference_reads_it(run_logs):
