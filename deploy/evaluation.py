@@ -211,8 +211,8 @@ class SummaryTap:
     def __init__(self, config: RunConfig, scoring: Scoring | None = None) -> None:
         self.config = config
         self.scoring = scoring if scoring is not None else LocalScoring()
-        self._state, telemetry = _data_topics(config)
-        self.topics = frozenset({self._state, *telemetry})  # the topics it takes
+        self._state = _data_topics(config)[0]
+        self.topics = frozenset(_summary_topics(config))  # the topics it takes
         # states 0 .. steps, none missing (checked as they come); none kept if not scored
         total = 0 if config.n_agents > MAX_EVAL_AGENTS else (config.steps + 1) // config.period
         self.periods = sorted({1, total - 1, total} - {0, -1}) if total else []

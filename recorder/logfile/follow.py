@@ -22,7 +22,6 @@ chunk; a message not where its index says; counts that differ) raises ``NotIndex
 from __future__ import annotations
 
 import os
-import struct
 from collections import Counter
 from collections.abc import Callable, Container
 from pathlib import Path
@@ -43,13 +42,13 @@ from recorder.logfile.log import LogMessage
 from recorder.logfile.mcap_reader import (
     CHANNEL,
     DAMAGED,
+    RECORD_HEAD,
     RECORD_LIMIT,
     chunk_data,
     chunk_records,
     parse_record,
 )
 
-_HEAD = struct.Struct("<BQ")  # opcode, record length
 _SKIPPED = {  # records with nothing for the follower (the summary's are read at the end)
     Opcode.HEADER, Opcode.SCHEMA, Opcode.METADATA, Opcode.ATTACHMENT, Opcode.CHUNK_INDEX,
     Opcode.ATTACHMENT_INDEX, Opcode.METADATA_INDEX, Opcode.SUMMARY_OFFSET,
@@ -115,7 +114,7 @@ class LogFollower:
                 raise NotIndexed(f"{self.path}: not an MCAP file")
             self._magic, p = True, len(MCAP0_MAGIC)
         while not self.finished and p + 9 <= len(buf):
-            opcode, length = _HEAD.unpack_from(buf, p)
+            opcode, length = RECORD_HEAD.unpack_from(buf, p)
             if length > RECORD_LIMIT:
                 raise NotIndexed(f"{self.path}: a record of {length} bytes at byte {self._pos + p}")
             end = p + 9 + length

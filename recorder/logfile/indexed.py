@@ -27,17 +27,15 @@ from pathlib import Path
 from typing import IO
 
 import numpy as np
+from mcap.opcode import Opcode
 from mcap.reader import make_reader
 
 from agents.runconfig import RunConfig
 from recorder.errors import LogError
 from recorder.logfile.log import LogMessage, LogReader
-from recorder.logfile.mcap_reader import DAMAGED, MESSAGE, RECORD_LIMIT, chunk_data
+from recorder.logfile.mcap_reader import DAMAGED, MESSAGE, RECORD_HEAD, RECORD_LIMIT, chunk_data
 
-_HEAD = struct.Struct("<BQ")  # opcode, record length
 _INDEX = struct.Struct("<BQHI")  # a message index: opcode, length, channel, array byte length
-_MESSAGE_INDEX = 0x07
-_CHUNK = 0x06
 _FIXED = 9 + 2 + 4 + 8 + 8  # a message record's bytes before its payload
 _LOG_TIME = 9 + 2 + 4  # where its log time is
 
@@ -108,8 +106,8 @@ def _chunk_bytes(f: IO[bytes], path: Path, chunk) -> tuple[bytes, bytes]:
     buf = f.read(chunk.chunk_length + chunk.message_index_length)
     if len(buf) != chunk.chunk_length + chunk.message_index_length:
         raise NotIndexed(f"{path}: the chunk at byte {where} runs past the end of the file")
-    opcode, length = _HEAD.unpack_from(buf)
-    if opcode != _CHUNK or 9 + length != chunk.chunk_length:
+    opcode, length = RECORD_HEAD.unpack_from(buf)
+    if opcode != Opcode.CHUNK or 9 + length != chunk.chunk_length:
         raise NotIndexed(f"{path}: no chunk of {chunk.chunk_length} bytes at byte {where}")
     try:
         data = chunk_data(buf, 9, chunk.chunk_length)
@@ -144,7 +142,7 @@ def index_entries(buf: bytes, p: int, end: int, cid: int, where: str) -> np.ndar
     """The (log time, offset) pairs, flat, of channel ``cid``'s message index record at
     ``buf[p:]`` (it must end by ``end``); NotIndexed naming ``where`` if it is not one."""
     opcode, length, channel, size = _INDEX.unpack_from(buf, p)
-    if opcode != _MESSAGE_INDEX or channel != cid or size % 16 or length != 6 + size:
+    if opcode != Opcode.MESSAGE_INDEX or channel != cid or size % 16 or length != 6 + size:
         raise NotIndexed(f"{where}: not a message index of channel {cid}")
     if p + 9 + length > end:
         raise NotIndexed(f"{where}: a message index that runs past its place")

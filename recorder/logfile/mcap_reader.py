@@ -91,7 +91,7 @@ FIRST_PIECE = 64 * 1024  # enough for the header and the run metadata (LogReader
 PIECE = 4 * 1024 * 1024
 MAX_READ = 64 * 1024 * 1024  # one read's most, so a huge length of a cut file allocates no more
 
-_HEAD = struct.Struct("<BQ")  # opcode, record length
+RECORD_HEAD = struct.Struct("<BQ")  # every record: opcode, record length
 _HEAD_AND_MESSAGE = struct.Struct("<BQH4xQ")  # and a message's channel, (sequence), log time
 _MESSAGE = struct.Struct("<H4xQ")
 _MESSAGE_FIXED = 2 + 4 + 8 + 8
@@ -316,7 +316,7 @@ def read_records(stream: IO[bytes]) -> Iterator[Record]:
             if pos + 9 > len(buf):
                 yield from _by_reference(buf[pos:], stream)
                 return
-        opcode, length = _HEAD.unpack_from(buf, pos)
+        opcode, length = RECORD_HEAD.unpack_from(buf, pos)
         if opcode == 0 and length == 0:  # zeros: passed over at once (module docstring)
             pos = _past_zeros(buf, pos)
             continue
@@ -375,7 +375,7 @@ def chunk_at(stream: IO[bytes], offset: int) -> list[Record]:
     head = stream.read(9)
     if len(head) < 9:
         raise McapError(f"no chunk at byte {offset}: the file ends there")
-    opcode, length = _HEAD.unpack(head)
+    opcode, length = RECORD_HEAD.unpack(head)
     if opcode != _CHUNK:
         raise McapError(f"no chunk at byte {offset} (opcode {opcode:#04x})")
     if length > RECORD_LIMIT:
@@ -449,7 +449,7 @@ def chunk_records(data: bytes) -> tuple[list[Record], int | None]:
         if p + _HEAD_AND_MESSAGE.size <= n:
             opcode, length, channel_id, log_time = unpack(data, p)
         elif p + 9 <= n:
-            opcode, length = _HEAD.unpack_from(data, p)
+            opcode, length = RECORD_HEAD.unpack_from(data, p)
         else:
             return out, p
         if opcode == 0 and length == 0:
