@@ -32,6 +32,10 @@ SHAPE_SAMPLES = 400
 PANEL = 3.2  # inches, each snapshot panel (square)
 ROW_TITLE = 0.45  # inches above each row for its run's label
 COLOURBAR = 0.9  # inches for the agents' colour bar
+FIGURE_TITLE = 0.36  # inches above the rows for the figure's title
+FIGURE_FOOT = 0.14  # inches below the last row
+PANEL_MARGINS = (0.5, 0.42, 0.06, 0.26)  # inches of a panel around its axes (l, b, r, t)
+Y_LABEL = 0.18  # inches left of the first column for its y label
 AGENT_CMAP = "turbo"
 
 
@@ -168,35 +172,49 @@ def agent_colours(n: int) -> tuple[ListedColormap, BoundaryNorm]:
 
 
 def plot_trajectories(evaluations: Sequence[Evaluation], path: str | Path) -> Path:
+    """``trajectory_figure`` of the logs, written to ``path``."""
+    return _save(trajectory_figure(evaluations), path)
+
+
+def trajectory_figure(evaluations: Sequence[Evaluation]) -> Figure:
     """Per log a row of snapshots at k = 0, 100, 250, 500, 750 and the last step.
 
     Each panel shows the desired shape under the similarity fitted for the period of that
     step (dashed) and each rover's last 30 positions up to k (its position at k marked),
     one colour per agent with a colour bar of the agent indices; each row is titled by
     its run's configuration.
+
+    The panels sit on a fixed grid in inches (``PANEL_MARGINS``): every panel is the same
+    square, so no layout engine is needed (matplotlib's constrained layout measured every
+    tick label twice over and took half the figure's time).
     """
     rows = len(evaluations)
     columns = max(len(snapshot_steps(int(e.run.ks.max()))) for e in evaluations)
-    figure = Figure(
-        figsize=(PANEL * columns + COLOURBAR, (PANEL + ROW_TITLE) * rows + 0.5),
-        layout="constrained",
-    )
-    subfigures = np.atleast_1d(figure.subfigures(rows, 1))
+    width = PANEL * columns + COLOURBAR
+    height = (PANEL + ROW_TITLE) * rows + FIGURE_TITLE + FIGURE_FOOT
+    figure = Figure(figsize=(width, height))
+    left, bottom, right, top = PANEL_MARGINS
+    pitch = PANEL - Y_LABEL / columns  # the columns share the y label's room
     t = np.linspace(0.0, 1.0, SHAPE_SAMPLES + 1)
-    for subfigure, evaluation in zip(subfigures, evaluations):
+    for r, evaluation in enumerate(evaluations):
+        row_top = height - FIGURE_TITLE - r * (PANEL + ROW_TITLE)  # inches from the bottom
+        panel_bottom = row_top - ROW_TITLE - PANEL
         run = evaluation.run
         n = run.config.n_agents
         gamma = shape_from_spec(run.config.shape).points(t)
         ks = run.ks
         cmap, norm = agent_colours(n)
         colours = cmap(norm(np.arange(n)))
-        axes = subfigure.subplots(1, columns, squeeze=False)[0]
-        for c, ax in enumerate(axes):
-            steps = snapshot_steps(int(ks.max()))
-            if c >= len(steps):
-                ax.set_axis_off()
-                continue
-            k = steps[c]
+        steps = snapshot_steps(int(ks.max()))
+        for c, k in enumerate(steps):
+            ax = figure.add_axes(
+                (
+                    (Y_LABEL + c * pitch + left) / width,
+                    (panel_bottom + bottom) / height,
+                    (pitch - left - right) / width,
+                    (PANEL - bottom - top) / height,
+                )
+            )
             score = _score_at(evaluation.scores, k)
             if score is not None:
                 desired = score.transform.apply(gamma)
@@ -220,19 +238,35 @@ def plot_trajectories(evaluations: Sequence[Evaluation], path: str | Path) -> Pa
             ax.set_xlabel("x (shape units)", fontsize="small")
             if c == 0:
                 ax.set_ylabel("y (shape units)", fontsize="small")
-        bar = subfigure.colorbar(
-            ScalarMappable(norm=norm, cmap=cmap), ax=axes, shrink=0.85, pad=0.01, aspect=30
+        bar_height = (PANEL - bottom - top) * 0.85
+        cax = figure.add_axes(
+            (
+                (columns * PANEL + 0.1) / width,
+                (panel_bottom + bottom + (PANEL - bottom - top - bar_height) / 2) / height,
+                0.12 / width,
+                bar_height / height,
+            )
         )
+        bar = figure.colorbar(ScalarMappable(norm=norm, cmap=cmap), cax=cax)
         bar.set_label("agent", fontsize="small")
         bar.set_ticks(agent_ticks(n))
         bar.ax.tick_params(labelsize="x-small")
-        subfigure.suptitle(_label(evaluation), fontsize="medium")
+        figure.text(
+            columns * PANEL / 2 / width,
+            (row_top - ROW_TITLE * 0.45) / height,
+            _label(evaluation),
+            ha="center",
+            va="center",
+            fontsize="medium",
+        )
     figure.suptitle(
         "desired shape (dashed: the similarity fitted for the period) and each rover's "
         f"last {TRAIL} positions (dot: at k)",
+        y=1 - FIGURE_TITLE * 0.55 / height,
+        va="center",
         fontsize="medium",
     )
-    return _save(figure, path)
+    return figure
 
 
 def agent_ticks(n: int) -> list[int]:

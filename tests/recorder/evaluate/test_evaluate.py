@@ -4,6 +4,7 @@ import csv
 import json
 
 import pytest
+from matplotlib.backends.backend_agg import FigureCanvasAgg
 
 from agents.runconfig import RunConfig
 from bus import keys
@@ -11,7 +12,7 @@ from bus.messages import Event
 from deploy.inproc import run_inproc
 from recorder.evaluate.cli import main
 from recorder.evaluate.metric import evaluate_log
-from recorder.evaluate.plots import COLOURBAR, PANEL, ROW_TITLE
+from recorder.evaluate.plots import COLOURBAR, PANEL, ROW_TITLE, trajectory_figure
 from recorder.logfile.log import LogWriter, read_log
 
 PNG = b"\x89PNG\r\n\x1a\n"
@@ -79,6 +80,24 @@ def test_figures_of_several_logs_make_one_comparison(logs, tmp_path):
         round((4 * PANEL + COLOURBAR) * 110),
         round(((PANEL + ROW_TITLE) * 2 + 0.5) * 110),
     )
+
+
+def test_the_snapshot_panels_and_their_labels_stay_apart_and_inside_the_figure(logs):
+    """The panels sit on a fixed grid, not a layout engine: every panel's ticks, labels and
+    title, each colour bar and each row's title are inside the figure, none over another."""
+    evaluations = [evaluate_log(read_log(logs[name]), effort=0.1) for name in ("long", "m2")]
+    figure = trajectory_figure(evaluations)
+    FigureCanvasAgg(figure)
+    renderer = figure.canvas.get_renderer()
+    page = figure.bbox
+    boxes = [ax.get_tightbbox(renderer) for ax in figure.axes]  # 6 + 4 panels, 2 bars
+    boxes += [text.get_window_extent(renderer) for text in figure.texts]  # its and the rows' titles
+    assert len(boxes) == 6 + 4 + 2 + 1 + 2
+    for i, box in enumerate(boxes):
+        assert page.x0 <= box.x0 and box.x1 <= page.x1, (i, box)
+        assert page.y0 <= box.y0 and box.y1 <= page.y1, (i, box)
+        for j, other in enumerate(boxes[:i]):
+            assert not box.overlaps(other), (i, j, box, other)
 
 
 def test_several_logs_are_labelled_by_their_configuration(logs, tmp_path, capsys):
