@@ -26,6 +26,7 @@ file (``load_config``)::
 from __future__ import annotations
 
 import argparse
+import functools
 import json
 import math
 import sys
@@ -39,6 +40,7 @@ from typing import Any
 
 import numpy as np
 from rosbags.typesys import Stores, get_typestore
+from rosbags.typesys.store import Typestore
 
 from agents.angles import wrap
 from bus import keys
@@ -57,7 +59,12 @@ DEFAULT_LEAF = {"odom": "odom", "pose": "pose"}  # the ROS topic's last name, by
 WATCHDOG = 0.5  # seconds without cmd_vel after which a robot is stopped
 MAX_COORDINATE = 1e6  # metres: beyond this a pose is no lab's (Pose's bound too)
 
-TYPES = get_typestore(Stores.ROS2_HUMBLE)  # these messages are the same in every distro
+
+@functools.cache
+def typestore() -> Typestore:
+    """The ROS 2 message types (these messages are the same in every distro), built on
+    first use: about 80 ms that the bridge's ``--help`` and its importers need not pay."""
+    return get_typestore(Stores.ROS2_HUMBLE)
 
 
 class BridgeError(BusError, ValueError):
@@ -217,7 +224,7 @@ def pose_of_cdr(payload: bytes, robot: Robot) -> Pose:
     """The world-frame ``Pose`` of a robot's CDR Odometry or PoseStamped; BridgeError
     (with a short reason) for bytes that are not one, or a pose that is not finite."""
     try:
-        msg = TYPES.deserialize_cdr(payload, robot.msgtype)
+        msg = typestore().deserialize_cdr(payload, robot.msgtype)
     except Exception as exc:  # noqa: BLE001 - rosbags raises many kinds on bad bytes
         raise BridgeError(f"not a CDR {robot.msgtype}: {type(exc).__name__}") from None
     pose = msg.pose.pose if robot.source == "odom" else msg.pose
@@ -234,30 +241,33 @@ def pose_of_cdr(payload: bytes, robot: Robot) -> Pose:
 
 def twist_cdr(v: float, omega: float) -> bytes:
     """A CDR ``geometry_msgs/msg/Twist``: forward ``v`` m/s, turn rate ``omega`` rad/s."""
-    vector = TYPES.types["geometry_msgs/msg/Vector3"]
-    msg = TYPES.types[TWIST](
+    store = typestore()
+    vector = store.types["geometry_msgs/msg/Vector3"]
+    msg = store.types[TWIST](
         linear=vector(x=v, y=0.0, z=0.0), angular=vector(x=0.0, y=0.0, z=omega)
     )
-    return bytes(TYPES.serialize_cdr(msg, TWIST))
+    return bytes(store.serialize_cdr(msg, TWIST))
 
 
 def twist_of_cdr(payload: bytes) -> tuple[float, float]:
     """(v, omega) of a CDR Twist (what a robot's driver does with it)."""
-    msg = TYPES.deserialize_cdr(payload, TWIST)
+    msg = typestore().deserialize_cdr(payload, TWIST)
     return msg.linear.x, msg.angular.z
 
 
 def _header(t: float, frame: str) -> Any:
     sec = math.floor(t)
-    time_type = TYPES.types["builtin_interfaces/msg/Time"]
-    stamp = time_type(sec=sec, nanosec=min(999_999_999, round((t - sec) * 1e9)))
-    return TYPES.types["std_msgs/msg/Header"](stamp=stamp, frame_id=frame)
+    types = typestore().types
+    stamp = types["builtin_interfaces/msg/Time"](
+        sec=sec, nanosec=min(999_999_999, round((t - sec) * 1e9))
+    )
+    return types["std_msgs/msg/Header"](stamp=stamp, frame_id=frame)
 
 
 def odometry_cdr(t: float, x: float, y: float, phi: float, v: float = 0.0, omega: float = 0.0,
                  frame: str = "odom", child: str = "base_footprint") -> bytes:  # fmt: skip
     """A CDR ``nav_msgs/msg/Odometry`` at time ``t`` (what a robot publishes)."""
-    t_ = TYPES.types
+    t_ = typestore().types
     point = t_["geometry_msgs/msg/Point"](x=x, y=y, z=0.0)
     qx, qy, qz, qw = quaternion(phi)
     orientation = t_["geometry_msgs/msg/Quaternion"](x=qx, y=qy, z=qz, w=qw)
@@ -274,19 +284,19 @@ def odometry_cdr(t: float, x: float, y: float, phi: float, v: float = 0.0, omega
         covariance=covariance,
     )
     msg = t_[ODOMETRY](header=_header(t, frame), child_frame_id=child, pose=pose, twist=twist)
-    return bytes(TYPES.serialize_cdr(msg, ODOMETRY))
+    return bytes(typestore().serialize_cdr(msg, ODOMETRY))
 
 
 def pose_stamped_cdr(t: float, x: float, y: float, phi: float, frame: str = "mocap") -> bytes:
     """A CDR ``geometry_msgs/msg/PoseStamped`` (what a motion-capture system publishes)."""
-    t_ = TYPES.types
+    t_ = typestore().types
     qx, qy, qz, qw = quaternion(phi)
     pose = t_["geometry_msgs/msg/Pose"](
         position=t_["geometry_msgs/msg/Point"](x=x, y=y, z=0.0),
         orientation=t_["geometry_msgs/msg/Quaternion"](x=qx, y=qy, z=qz, w=qw),
     )
     msg = t_[POSE_STAMPED](header=_header(t, frame), pose=pose)
-    return bytes(TYPES.serialize_cdr(msg, POSE_STAMPED))
+    return bytes(typestore().serialize_cdr(msg, POSE_STAMPED))
 
 
 # --- the bridge (thin shell) ------------------------------------------------------------
