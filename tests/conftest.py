@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import atexit
 import gc
+import importlib
 import json
 import os
 import subprocess
@@ -118,6 +119,14 @@ def _exit_after_handlers() -> None:
     for stream in (sys.stdout, sys.stderr):
         stream.flush()
     os._exit(0)  # a worker's own status: its failures went to the controller as results
+
+
+@pytest.hookimpl(optionalhook=True)
+def pytest_testnodeready(node) -> None:
+    """xdist's controller, as each worker starts: hypothesis's plugin, which never runs a
+    test there, imports hypothesis for its summary after the last test (0.2 s that then
+    keeps the run from ending; now, while the workers collect, it costs half that)."""
+    importlib.import_module("hypothesis.internal.observability")
 
 
 def pytest_collection_modifyitems(items: list) -> None:
