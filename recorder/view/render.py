@@ -49,6 +49,7 @@ from pathlib import Path
 
 import numpy as np
 from matplotlib import animation
+from matplotlib.axes import Axes
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.cm import ScalarMappable
 from matplotlib.collections import LineCollection
@@ -81,6 +82,11 @@ MIN_WIDTH, MAX_WIDTH = 240, 3840
 HEIGHT_RATIO = 0.8  # a square plot, the colour bar beside it, the legend below
 INCHES = 6.4  # the figure's width for its layout; the dpi scales it to --width pixels
 MARGIN = 0.06  # of the larger extent, around everything any frame draws
+# inches around the plot: its left (y label), right (the colour bar and its labels),
+# top (the figure's title and the two lines above the plot) and bottom (x label); then
+# each row of the legend below
+LAYOUT = (0.9, 0.95, 0.78, 0.52, 0.21)
+BAR = (0.12, 0.15)  # inches: the colour bar's gap from the plot, and its width
 LOST_COLOUR = (0.62, 0.62, 0.62, 1.0)
 
 
@@ -216,9 +222,9 @@ class Frames:
         dpi = width / INCHES
         # a hair over the pixels: the canvas and the writers truncate inches x dpi
         size = ((width + 0.01) / dpi, (height + 0.01) / dpi)
-        self.figure = Figure(figsize=size, dpi=dpi, layout="constrained")
+        self.figure = Figure(figsize=size, dpi=dpi)
         self.canvas = FigureCanvasAgg(self.figure)
-        ax = self.figure.add_subplot()
+        ax = self.figure.add_axes((0, 0, 1, 1))  # placed by _lay_out
         self.ax = ax
         cmap, norm = agent_colours(n)
         self.colours = cmap(norm(np.arange(n)))
@@ -260,7 +266,7 @@ class Frames:
             self.corner,
         )  # fmt: skip
         bar = self.figure.colorbar(
-            ScalarMappable(norm=norm, cmap=cmap), ax=ax, shrink=0.9, pad=0.02, aspect=30
+            ScalarMappable(norm=norm, cmap=cmap), cax=self.figure.add_axes((0, 0, 1, 1))
         )
         bar.set_label("agent i")
         bar.set_ticks(agent_ticks(n))
@@ -277,8 +283,9 @@ class Frames:
                 Line2D([], [], color="none", marker="o", mfc=LOST_COLOUR, mec="k", label="lost")
             )
         self.figure.legend(
-            handles=handles, loc="outside lower center", ncols=2, fontsize="small", frameon=False
+            handles=handles, loc="lower center", ncols=2, fontsize="small", frameon=False
         )
+        _lay_out(self.figure, ax, bar.ax, legend_rows=math.ceil(len(handles) / 2))
         self._static = None  # the figure without its moving artists and period line
         self._background = None  # (the period line, _static with it drawn)
         self._frozen = False
@@ -355,14 +362,13 @@ class Frames:
             self.ax.draw_artist(artist)
 
     def freeze_layout(self) -> None:
-        """Lay the figure out once, drawing no pixels (so that blitted and full frames
-        agree), and put the step's line where the title's first line is. A second call
-        does nothing."""
+        """Draw the figure once without pixels, which places the title (for blitted and
+        full frames alike), and put the step's line where the title's first line is. A
+        second call does nothing."""
         if self._frozen:
             return
         self._frozen = True
-        self.figure.draw_without_rendering()  # the layout and the title's place, no pixels
-        self.figure.set_layout_engine("none")
+        self.figure.draw_without_rendering()  # the title's place, no pixels
         self.corner.set_transform(self.period_line.get_transform())
         self.corner.set_position(self.period_line.get_position())
         self.corner.set_verticalalignment(self.period_line.get_verticalalignment())
@@ -370,6 +376,32 @@ class Frames:
     def rgba(self) -> memoryview:
         """The canvas's pixels, (height, width, 4) bytes."""
         return self.canvas.buffer_rgba()
+
+
+def _lay_out(figure: Figure, ax: Axes, bar: Axes, *, legend_rows: int) -> None:
+    """Place the plot and its colour bar on the figure, in inches (``LAYOUT``): the plot in
+    the room the titles above, the labels and the legend below and the colour bar beside
+    it leave, shrunk to its equal aspect and centred; the bar beside the plot as shown.
+
+    A fixed layout, not a layout engine: matplotlib's constrained layout measured every
+    label twice over, 0.08 s of each video's or still's set-up, for the same picture."""
+    width, height = figure.get_size_inches()
+    left, right, top, bottom, legend_row = LAYOUT
+    below = bottom + legend_rows * legend_row
+    ax.set_position(
+        (left / width, below / height, 1 - (left + right) / width, 1 - (top + below) / height)
+    )
+    ax.apply_aspect()  # the box the equal aspect leaves of it (its limits are set)
+    shown = ax.get_position()
+    gap, bar_width = BAR
+    bar.set_position(
+        (
+            shown.x1 + gap / width,
+            shown.y0 + 0.05 * shown.height,
+            bar_width / width,
+            0.9 * shown.height,
+        )
+    )
 
 
 def _even(x: float) -> int:

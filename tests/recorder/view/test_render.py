@@ -165,6 +165,36 @@ def test_blitted_frames_equal_full_redraws(scene):
         assert np.array_equal(np.asarray(blitted.rgba()), np.asarray(drawn.rgba())), k
 
 
+@pytest.mark.parametrize("lost", [False, True], ids=["all alive", "one lost"])
+def test_the_plot_its_bar_titles_and_legend_stay_apart_and_inside_the_figure(scene, lost):
+    """The figure is laid out in inches, by no layout engine: the plot with its ticks,
+    labels and the two lines above it, the colour bar with its label, the figure's title
+    and the legend (two rows, or three with the lost rovers' entry) are inside the
+    figure, none over another, and the bar is beside the plot."""
+    if lost:
+        alive = scene.alive.copy()
+        alive[-1, 1] = False
+        scene = dataclasses.replace(scene, alive=alive)
+    frames = Frames(scene, np.array([0, STEPS]), width=400, trail=30)
+    frames.freeze_layout()
+    frames.update(STEPS)
+    renderer = frames.canvas.get_renderer()
+    plot, bar = frames.figure.axes
+    (legend,) = frames.figure.legends
+    assert len(legend.get_texts()) == (5 if lost else 4)
+    boxes = [plot.get_tightbbox(renderer), bar.get_tightbbox(renderer)]
+    boxes += [frames.figure._suptitle.get_window_extent(renderer)]
+    boxes += [legend.get_window_extent(renderer)]
+    page = frames.figure.bbox
+    for i, box in enumerate(boxes):
+        assert page.x0 <= box.x0 and box.x1 <= page.x1, (i, box)
+        assert page.y0 <= box.y0 and box.y1 <= page.y1, (i, box)
+        for j, other in enumerate(boxes[:i]):
+            assert not box.overlaps(other), (i, j, box, other)
+    shown, beside = plot.get_position(), bar.get_position()
+    assert shown.x1 < beside.x0 < shown.x1 + 0.05 and shown.y0 < beside.y0 < beside.y1 < shown.y1
+
+
 def test_corner_says_step_period_and_whose_fit(scene):
     frames = Frames(scene, np.array([0, STEPS]), width=400, trail=30)
     frames.update(50)
