@@ -385,6 +385,36 @@ class WorldState(Record):
         }
 
     @classmethod
+    def decode(cls, payload: bytes) -> WorldState:
+        """``from_wire(unpack(payload))``, with a fast path for a state as the world sends
+        it (k an int >= 0, t a finite float, N positions as pairs of finite floats, N
+        finite float headings, N booleans and N integer steps); anything else, valid or
+        not, takes the reference path, which also names what is wrong. A log reader
+        decodes one a step: 13 us at N = 3 and 52 us at N = 30 by the reference."""
+        data = _unpack_quietly(payload)
+        if type(data) is dict:
+            k, t, pos = data.get("k"), data.get("t"), data.get("pos")
+            psi, alive, last = data.get("psi"), data.get("alive"), data.get("last_cmd")
+            if (
+                type(k) is int
+                and k >= 0
+                and type(t) is float
+                and t - t == 0.0
+                and type(pos) is list
+                and len(pos) <= MAX_AGENTS
+                and type(psi) is list
+                and type(alive) is list
+                and type(last) is list
+                and len(psi) == len(alive) == len(last) == len(pos)
+                and all(map(_finite_pair, pos))
+                and all(type(a) is float and a - a == 0.0 for a in psi)
+                and all(type(a) is bool for a in alive)
+                and all(type(c) is int for c in last)
+            ):
+                return cls(k, t, tuple(map(tuple, pos)), tuple(psi), tuple(alive), tuple(last))
+        return cls.from_wire(unpack(payload))
+
+    @classmethod
     def from_wire(cls, data: dict) -> WorldState:
         pos = _list(data, "pos")
         n = len(pos)

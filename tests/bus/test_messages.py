@@ -98,18 +98,25 @@ def _fast(cls, payload):
         return exc.reason
 
 
-def _sensor_variants():
-    good = RECORDS[0].to_wire()
-    values = [
-        0, 1, -1, 2.5, -0.0, 1e308, math.inf, -math.inf, math.nan, True, None, "x",
-        [1.0, 2.0], [1.0], [1, 2.0], [1.0, math.nan], [math.inf, 1.0], (1.0, 2.0), {"a": 1},
-    ]  # fmt: skip
+VALUES = [
+    0, 1, -1, 2.5, -0.0, 1e308, math.inf, -math.inf, math.nan, True, None, "x",
+    [1.0, 2.0], [1.0], [1, 2.0], [1.0, math.nan], [math.inf, 1.0], (1.0, 2.0), {"a": 1},
+]  # fmt: skip
+
+
+def _variants(good: dict, values=VALUES):
+    """``good``, each of its fields replaced by each of ``values`` or left out, and an
+    extra field."""
     yield good
     for name in good:
         for value in values:
             yield {**good, name: value}
         yield {key: val for key, val in good.items() if key != name}
     yield {**good, "extra": 1}
+
+
+def _sensor_variants():
+    return _variants(RECORDS[0].to_wire())
 
 
 @pytest.mark.parametrize("cls", [Sensor, Command])
@@ -127,3 +134,23 @@ def test_fast_decode_agrees_with_the_reference(cls):
         payloads.append(bytes(rng.randrange(256) for _ in range(rng.randrange(1, 40))))
     for payload in payloads:
         assert _fast(cls, payload) == _reference(cls, payload), payload
+
+
+def test_fast_state_decode_agrees_with_the_reference():
+    """Each field of a state, and each entry of its lists, replaced by what the world never
+    sends: the fast path returns what the reference returns, or falls back to it."""
+    good = RECORDS[5].to_wire()
+    entries = [0, 1, -1, 2.5, 1e308, math.nan, math.inf, True, False, None, "x", [1.0, 2.0]]
+    lists = [[], [0.5], [0.5, -0.5, 1.0], [1, 2], [True, False], [[1.0, 2.0], [3, 4.0]]]
+    wires = list(_variants(good, VALUES + lists))
+    for name in ("pos", "psi", "alive", "last_cmd"):
+        for j in range(2):
+            for value in entries:
+                changed = list(good[name])
+                changed[j] = value
+                wires.append({**good, name: changed})
+    wires.append({**good, "pos": [[1.0, 2.0]] * 10_001, "psi": [0.0] * 10_001})
+    for wire in wires:
+        payload = msgpack.packb(wire)
+        assert _fast(WorldState, payload) == _reference(WorldState, payload), wire
+    assert _fast(WorldState, msgpack.packb(good)) == RECORDS[5]
