@@ -4,6 +4,7 @@ for test_evaluation.py and test_evaluation_processes.py."""
 
 from __future__ import annotations
 
+import hashlib
 import time
 from pathlib import Path
 
@@ -18,10 +19,24 @@ def summary_config(**kw) -> RunConfig:
 
 
 def whole_log_scores(path: Path) -> list[tuple[int, float]]:
-    """(period, d) of the first and the last two complete periods of the whole log."""
-    scores = evaluate_log(read_log(path), workers=1).scores
-    chosen = sorted({0, len(scores) - 2, len(scores) - 1} - {-1})
-    return [(scores[j].period, scores[j].d) for j in chosen]
+    """(period, d) of the first and the last two complete periods of the whole log.
+
+    The evaluator is deterministic, so a log whose configuration and messages were scored
+    before (the same run written again, or cut only in its summary) is not scored again:
+    0.19 s each."""
+    log = read_log(path)
+    content = hashlib.sha256(log.config.encode())
+    for m in log.messages:
+        content.update(b"%s %d %d " % (m.topic.encode(), m.log_time, len(m.data)) + m.data)
+    key = content.digest()
+    if key not in _SCORED:
+        scores = evaluate_log(log, workers=1).scores
+        chosen = sorted({0, len(scores) - 2, len(scores) - 1} - {-1})
+        _SCORED[key] = [(scores[j].period, scores[j].d) for j in chosen]
+    return list(_SCORED[key])
+
+
+_SCORED: dict[bytes, list[tuple[int, float]]] = {}  # by the sha256 of what a log holds
 
 
 def written_in_turn(src, dst, config, until=lambda: True, flush_every: int = 500) -> None:
