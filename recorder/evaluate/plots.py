@@ -32,10 +32,12 @@ SHAPE_SAMPLES = 400
 PANEL = 3.2  # inches, each snapshot panel (square)
 ROW_TITLE = 0.45  # inches above each row for its run's label
 COLOURBAR = 0.9  # inches for the agents' colour bar
-FIGURE_TITLE = 0.36  # inches above the rows for the figure's title
-FIGURE_FOOT = 0.14  # inches below the last row
-PANEL_MARGINS = (0.5, 0.42, 0.06, 0.26)  # inches of a panel around its axes (l, b, r, t)
-Y_LABEL = 0.18  # inches left of the first column for its y label
+# the trajectory figure's fixed layout, in inches
+FIGURE_TITLE = 0.36  # above the rows, for the figure's title
+FIGURE_FOOT = 0.14  # below the last row
+PANEL_MARGINS = (0.5, 0.42, 0.06, 0.26)  # of a panel around its axes (left, bottom, right, top)
+Y_LABEL = 0.18  # left of the first column, for its y label
+BAR = (0.1, 0.12, 0.85)  # the colour bar's gap from the panels, its width, its share of a row
 AGENT_CMAP = "turbo"
 
 
@@ -184,37 +186,37 @@ def trajectory_figure(evaluations: Sequence[Evaluation]) -> Figure:
     one colour per agent with a colour bar of the agent indices; each row is titled by
     its run's configuration.
 
-    The panels sit on a fixed grid in inches (``PANEL_MARGINS``): every panel is the same
-    square, so no layout engine is needed (matplotlib's constrained layout measured every
-    tick label twice over and took half the figure's time).
+    The panels sit on a fixed grid in inches (``PANEL_MARGINS``), all of one size, so no
+    layout engine is needed (matplotlib's constrained layout measured every tick label
+    twice over, half the figure's time).
     """
     rows = len(evaluations)
     columns = max(len(snapshot_steps(int(e.run.ks.max()))) for e in evaluations)
     width = PANEL * columns + COLOURBAR
     height = (PANEL + ROW_TITLE) * rows + FIGURE_TITLE + FIGURE_FOOT
     figure = Figure(figsize=(width, height))
+
+    def box(x: float, y: float, w: float, h: float) -> tuple[float, float, float, float]:
+        """A rectangle given in inches from the bottom left, in figure fractions."""
+        return x / width, y / height, w / width, h / height
+
     left, bottom, right, top = PANEL_MARGINS
     pitch = PANEL - Y_LABEL / columns  # the columns share the y label's room
+    plot_height = PANEL - bottom - top
+    gap, bar_width, bar_share = BAR
     t = np.linspace(0.0, 1.0, SHAPE_SAMPLES + 1)
     for r, evaluation in enumerate(evaluations):
-        row_top = height - FIGURE_TITLE - r * (PANEL + ROW_TITLE)  # inches from the bottom
-        panel_bottom = row_top - ROW_TITLE - PANEL
+        row_top = height - FIGURE_TITLE - r * (PANEL + ROW_TITLE)
+        plot_bottom = row_top - ROW_TITLE - PANEL + bottom
         run = evaluation.run
         n = run.config.n_agents
         gamma = shape_from_spec(run.config.shape).points(t)
         ks = run.ks
         cmap, norm = agent_colours(n)
         colours = cmap(norm(np.arange(n)))
-        steps = snapshot_steps(int(ks.max()))
-        for c, k in enumerate(steps):
-            ax = figure.add_axes(
-                (
-                    (Y_LABEL + c * pitch + left) / width,
-                    (panel_bottom + bottom) / height,
-                    (pitch - left - right) / width,
-                    (PANEL - bottom - top) / height,
-                )
-            )
+        for c, k in enumerate(snapshot_steps(int(ks.max()))):
+            x = Y_LABEL + c * pitch + left
+            ax = figure.add_axes(box(x, plot_bottom, pitch - left - right, plot_height))
             score = _score_at(evaluation.scores, k)
             if score is not None:
                 desired = score.transform.apply(gamma)
@@ -238,14 +240,9 @@ def trajectory_figure(evaluations: Sequence[Evaluation]) -> Figure:
             ax.set_xlabel("x (shape units)", fontsize="small")
             if c == 0:
                 ax.set_ylabel("y (shape units)", fontsize="small")
-        bar_height = (PANEL - bottom - top) * 0.85
+        bar_bottom = plot_bottom + plot_height * (1 - bar_share) / 2
         cax = figure.add_axes(
-            (
-                (columns * PANEL + 0.1) / width,
-                (panel_bottom + bottom + (PANEL - bottom - top - bar_height) / 2) / height,
-                0.12 / width,
-                bar_height / height,
-            )
+            box(columns * PANEL + gap, bar_bottom, bar_width, plot_height * bar_share)
         )
         bar = figure.colorbar(ScalarMappable(norm=norm, cmap=cmap), cax=cax)
         bar.set_label("agent", fontsize="small")
