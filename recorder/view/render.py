@@ -384,7 +384,8 @@ def _lay_out(figure: Figure, ax: Axes, bar: Axes, *, legend_rows: int) -> None:
     it leave, shrunk to its equal aspect and centred; the bar beside the plot as shown.
 
     A fixed layout, not a layout engine: matplotlib's constrained layout measured every
-    label twice over, 0.08 s of each video's or still's set-up, for the same picture."""
+    label twice over, 0.08 s of each video's or still's set-up, for much the same picture
+    (its plot a few pixels smaller)."""
     width, height = figure.get_size_inches()
     left, right, top, bottom, legend_row = LAYOUT
     below = bottom + legend_rows * legend_row
