@@ -69,8 +69,11 @@ def test_what_remove_chooses(folder):
 @pytest.mark.processes
 def test_a_running_run_is_never_removed(folder, capsys):
     """A process of the run (the run's id on its command line) is alive: the run stays."""
-    process = subprocess.Popen([sys.executable, "-c", "import time; time.sleep(60)", "new"])
+    code = "import time; print('started', flush=True); time.sleep(60)"
+    process = subprocess.Popen([sys.executable, "-c", code, "new"], stdout=subprocess.PIPE)
     try:
+        # its command line is the run's once it has started (before, a fork of this one's)
+        assert process.stdout.readline() == b"started\n"
         (folder / "new.logs").mkdir()
         (folder / "new.logs" / "pids.json").write_text(json.dumps({"world": process.pid}))
         run = next(r for r in find_runs(folder) if r.id == "new")
@@ -85,6 +88,7 @@ def test_a_running_run_is_never_removed(folder, capsys):
     finally:
         process.kill()
         process.wait()
+        process.stdout.close()
 
 
 def test_ages():
