@@ -140,6 +140,16 @@ def pytest_collection_modifyitems(items: list) -> None:
     items.sort(key=rank)  # stable: the order within each file and among the rest stays
 
 
+def assert_inside_and_apart(boxes: list, page) -> None:
+    """Every one of ``boxes`` (matplotlib Bboxes, in pixels) inside ``page``, and no two
+    overlapping: a figure's parts, laid out without a layout engine."""
+    for i, box in enumerate(boxes):
+        assert page.x0 <= box.x0 and box.x1 <= page.x1, (i, box)
+        assert page.y0 <= box.y0 and box.y1 <= page.y1, (i, box)
+        for j, other in enumerate(boxes[:i]):
+            assert not box.overlaps(other), (i, j, box, other)
+
+
 def with_sigint_ignored(argv: list[str]) -> list[str]:
     """``argv`` started with SIGINT ignored, as every background job of a script is (and
     whatever the test harness itself runs in the background): a tool that promises to stop

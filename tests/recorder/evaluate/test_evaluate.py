@@ -4,6 +4,7 @@ import csv
 import json
 
 import pytest
+from conftest import assert_inside_and_apart
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 
 from agents.runconfig import RunConfig
@@ -89,15 +90,10 @@ def test_the_snapshot_panels_and_their_labels_stay_apart_and_inside_the_figure(l
     figure = trajectory_figure(evaluations)
     FigureCanvasAgg(figure)
     renderer = figure.canvas.get_renderer()
-    page = figure.bbox
     boxes = [ax.get_tightbbox(renderer) for ax in figure.axes]  # 6 + 4 panels, 2 bars
     boxes += [text.get_window_extent(renderer) for text in figure.texts]  # its and the rows' titles
     assert len(boxes) == 6 + 4 + 2 + 1 + 2
-    for i, box in enumerate(boxes):
-        assert page.x0 <= box.x0 and box.x1 <= page.x1, (i, box)
-        assert page.y0 <= box.y0 and box.y1 <= page.y1, (i, box)
-        for j, other in enumerate(boxes[:i]):
-            assert not box.overlaps(other), (i, j, box, other)
+    assert_inside_and_apart(boxes, figure.bbox)
 
 
 def test_several_logs_are_labelled_by_their_configuration(logs, tmp_path, capsys):

@@ -8,6 +8,7 @@ import hashlib
 import imageio.v3 as iio
 import numpy as np
 import pytest
+from conftest import assert_inside_and_apart
 from PIL import Image
 
 from agents.runconfig import RunConfig
@@ -183,14 +184,10 @@ def test_the_plot_its_bar_titles_and_legend_stay_apart_and_inside_the_figure(sce
     (legend,) = frames.figure.legends
     assert len(legend.get_texts()) == (5 if lost else 4)
     boxes = [plot.get_tightbbox(renderer), bar.get_tightbbox(renderer)]
-    boxes += [frames.figure._suptitle.get_window_extent(renderer)]
-    boxes += [legend.get_window_extent(renderer)]
-    page = frames.figure.bbox
-    for i, box in enumerate(boxes):
-        assert page.x0 <= box.x0 and box.x1 <= page.x1, (i, box)
-        assert page.y0 <= box.y0 and box.y1 <= page.y1, (i, box)
-        for j, other in enumerate(boxes[:i]):
-            assert not box.overlaps(other), (i, j, box, other)
+    boxes += [text.get_window_extent(renderer) for text in frames.figure.texts]  # the title
+    boxes.append(legend.get_window_extent(renderer))
+    assert len(boxes) == 4
+    assert_inside_and_apart(boxes, frames.figure.bbox)
     shown, beside = plot.get_position(), bar.get_position()
     assert shown.x1 < beside.x0 < shown.x1 + 0.05 and shown.y0 < beside.y0 < beside.y1 < shown.y1
 
