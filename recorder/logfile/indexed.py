@@ -21,7 +21,6 @@ not decompress, a channel the summary does not name.
 
 from __future__ import annotations
 
-import struct
 from collections.abc import Callable, Container
 from pathlib import Path
 from typing import IO
@@ -33,11 +32,18 @@ from mcap.reader import make_reader
 from agents.runconfig import RunConfig
 from recorder.errors import LogError
 from recorder.logfile.log import LogMessage, LogReader
-from recorder.logfile.mcap_reader import DAMAGED, MESSAGE, RECORD_HEAD, RECORD_LIMIT, chunk_data
+from recorder.logfile.mcap_reader import (
+    DAMAGED,
+    MESSAGE,
+    MESSAGE_FIXED,
+    MESSAGE_INDEX_HEAD,
+    RECORD_HEAD,
+    RECORD_LIMIT,
+    chunk_data,
+)
 
-_INDEX = struct.Struct("<BQHI")  # a message index: opcode, length, channel, array byte length
-_FIXED = 9 + 2 + 4 + 8 + 8  # a message record's bytes before its payload
-_LOG_TIME = 9 + 2 + 4  # where its log time is
+_FIXED = RECORD_HEAD.size + MESSAGE_FIXED  # a message record's bytes before its payload
+_LOG_TIME = RECORD_HEAD.size + 2 + 4  # where its log time is (after channel and sequence)
 
 
 class NotIndexed(LogError):
@@ -132,7 +138,7 @@ def _indexed(
             )
         p = at - where
         if cid in number:
-            if not chunk.chunk_length <= p <= len(buf) - _INDEX.size:
+            if not chunk.chunk_length <= p <= len(buf) - MESSAGE_INDEX_HEAD.size:
                 raise NotIndexed(f"{path}: channel {cid}'s message index is outside its chunk's")
             indexes.append((cid, index_entries(buf, p, len(buf), cid, f"{path}: byte {at}")))
     return checked_entries(data, indexes, number, head, f"{path}: the chunk at byte {where}")
@@ -141,17 +147,17 @@ def _indexed(
 def index_entries(buf: bytes, p: int, end: int, cid: int, where: str) -> np.ndarray:
     """The (log time, offset) pairs, flat, of channel ``cid``'s message index record at
     ``buf[p:]`` (it must end by ``end``); NotIndexed naming ``where`` if it is not one."""
-    opcode, length, channel, size = _INDEX.unpack_from(buf, p)
+    opcode, length, channel, size = MESSAGE_INDEX_HEAD.unpack_from(buf, p)
     if opcode != Opcode.MESSAGE_INDEX or channel != cid or size % 16 or length != 6 + size:
         raise NotIndexed(f"{where}: not a message index of channel {cid}")
     if p + 9 + length > end:
         raise NotIndexed(f"{where}: a message index that runs past its place")
-    return np.frombuffer(buf, "<u8", size // 8, p + _INDEX.size)
+    return np.frombuffer(buf, "<u8", size // 8, p + MESSAGE_INDEX_HEAD.size)
 
 
 def index_channel(buf: bytes, p: int) -> int:
     """The channel of the message index record at ``buf[p:]``."""
-    return _INDEX.unpack_from(buf, p)[2]
+    return MESSAGE_INDEX_HEAD.unpack_from(buf, p)[2]
 
 
 def checked_entries(

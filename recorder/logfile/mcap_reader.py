@@ -94,7 +94,8 @@ MAX_READ = 64 * 1024 * 1024  # one read's most, so a huge length of a cut file a
 RECORD_HEAD = struct.Struct("<BQ")  # every record: opcode, record length
 _HEAD_AND_MESSAGE = struct.Struct("<BQH4xQ")  # and a message's channel, (sequence), log time
 _MESSAGE = struct.Struct("<H4xQ")
-_MESSAGE_FIXED = 2 + 4 + 8 + 8
+MESSAGE_FIXED = 2 + 4 + 8 + 8  # a message record's fields before its payload
+MESSAGE_INDEX_HEAD = struct.Struct("<BQHI")  # a message index: opcode, length, channel, array bytes
 _CHUNK_FIXED = struct.Struct("<QQQII")  # start, end, uncompressed size and CRC, name length
 _U64 = struct.Struct("<Q")
 _INDEX_FIXED = struct.Struct("<HI")  # a message index's channel and array byte length
@@ -345,11 +346,11 @@ def read_records(stream: IO[bytes]) -> Iterator[Record]:
                 yield from _by_reference(buf[pos:], stream)
                 return
         elif opcode == MESSAGE:
-            if length < _MESSAGE_FIXED:
+            if length < MESSAGE_FIXED:
                 yield from _by_reference(buf[pos:], stream)
                 return
             channel_id, log_time = _MESSAGE.unpack_from(buf, start)
-            yield (MESSAGE, channel_id, log_time, buf[start + _MESSAGE_FIXED : end])
+            yield (MESSAGE, channel_id, log_time, buf[start + MESSAGE_FIXED : end])
         elif opcode in _READERS:
             record = parse_record(_READERS[opcode], buf, start, end, exact=False)
             if record is None:
@@ -459,9 +460,9 @@ def chunk_records(data: bytes) -> tuple[list[Record], int | None]:
         if end > n:
             return out, p
         if opcode == MESSAGE:  # (a whole message of 22 bytes or more took the first unpack)
-            if length < _MESSAGE_FIXED:
+            if length < MESSAGE_FIXED:
                 return out, p
-            append((MESSAGE, channel_id, log_time, data[p + 9 + _MESSAGE_FIXED : end]))
+            append((MESSAGE, channel_id, log_time, data[p + 9 + MESSAGE_FIXED : end]))
         elif opcode == CHANNEL:
             channel = parse_record(Channel.read, data, p + 9, end, exact=True)
             if channel is None:

@@ -38,16 +38,17 @@ from mcap.records import (
 )
 from mcap.writer import MCAP0_MAGIC
 
+from recorder.logfile.mcap_reader import MESSAGE_FIXED, MESSAGE_INDEX_HEAD
+
 _MESSAGE_HEADER = struct.Struct("<BQHIQQ")  # opcode, record length, channel, sequence, times
-_MESSAGE_FIXED = 2 + 4 + 8 + 8
 _FOOTER_PREFIX = struct.Struct("<BQQQ")
-_INDEX_HEADER = struct.Struct("<BQHI")  # opcode, record length, channel, array byte length
 
 
 def _message_index(channel_id: int, records: list[tuple[int, int]]) -> bytes:
     """A MessageIndex record, packed at once (``MessageIndex.write`` packs field by field)."""
     body = struct.pack(f"<{2 * len(records)}Q", *(v for pair in records for v in pair))
-    return _INDEX_HEADER.pack(Opcode.MESSAGE_INDEX, 2 + 4 + len(body), channel_id, len(body)) + body
+    head = MESSAGE_INDEX_HEAD.pack(Opcode.MESSAGE_INDEX, 2 + 4 + len(body), channel_id, len(body))
+    return head + body
 
 
 class FastWriter:
@@ -149,7 +150,7 @@ class FastWriter:
         index.append((log_time, len(chunk)))
         chunk += _MESSAGE_HEADER.pack(
             Opcode.MESSAGE,
-            _MESSAGE_FIXED + len(data),
+            MESSAGE_FIXED + len(data),
             channel_id,
             sequence,
             log_time,
