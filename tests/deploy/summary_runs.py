@@ -5,8 +5,9 @@ for test_evaluation.py and test_evaluation_processes.py."""
 from __future__ import annotations
 
 import hashlib
-import time
 from pathlib import Path
+
+from conftest import wait_for
 
 from agents.runconfig import RunConfig
 from recorder.evaluate.metric import evaluate_log
@@ -49,6 +50,4 @@ def written_in_turn(src, dst, config, until=lambda: True, flush_every: int = 500
             if j % flush_every == 0:
                 out.flush()
             if j == len(messages) // 2:
-                deadline = time.monotonic() + 30
-                while not until() and time.monotonic() < deadline:
-                    time.sleep(0.01)
+                wait_for(until, "the reader to take the first half of the log", interval=0.01)
