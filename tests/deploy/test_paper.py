@@ -21,7 +21,7 @@ def load_script():
     return module
 
 
-def test_the_full_plan_holds_every_experiment_of_spec_section_6():
+def test_the_full_plan_holds_every_experiment_of_the_papers_simulations():
     plan = build_plan()
     assert len(plan.seeds) >= 5 and plan.seeds == SEEDS
     groups = plan.groups

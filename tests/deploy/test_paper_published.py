@@ -153,7 +153,7 @@ def context():
     )  # fmt: skip
 
 
-def test_the_table_has_an_entry_for_every_setting_of_spec_section_6():
+def test_the_table_has_an_entry_for_every_setting_of_the_papers_experiments():
     plan = build_plan()
     paper_groups = [g for g in plan.groups if g in ("method1", "agents", "polygons")
                     or g.startswith("method2-")]  # fmt: skip

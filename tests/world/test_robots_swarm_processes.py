@@ -8,6 +8,7 @@ from __future__ import annotations
 import json
 import math
 import time
+from concurrent.futures import ThreadPoolExecutor
 
 import numpy as np
 import pytest
@@ -93,29 +94,24 @@ def robot_messages(path, run: str, agent: int) -> tuple[list[Pose], list[CmdVel]
     return [Pose.decode(p) for p in poses], [CmdVel.decode(c) for c in cmds]
 
 
-def test_a_mixed_swarm_with_a_stand_in_on_the_runs_keys_forms(tmp_path):
-    """Rover 1 real (pose in, cmd_vel out, msgpack), rovers 0 and 2 emulated; lockstep,
-    two periods: d(2) within 1.5 times the all-emulated run's (formed from period 2 on)."""
+# The three swarms with a real rover below are paced by the wall clock (201 steps of
+# 0.2 s: about 45 s each, mostly asleep), so they are started at once, each on its own
+# port, and each test checks its own; the one test of its own runs meanwhile. The file
+# takes about as long as one of them.
+
+
+def mixed_run(tmp_path) -> tuple:
+    """Rover 1 real (pose in, cmd_vel out, msgpack), rovers 0 and 2 emulated; lockstep."""
     config = RunConfig(run_id="mixed", n_agents=3, steps=201, robots=(1,), **FAST)
     x, y, phi = start_pose(config, 1)
     standin = ["-m", "deploy.robot.standin", "--speak", "swarm", "--run", "mixed", "--agent",
                "1", "--x", repr(x), "--y", repr(y), "--phi", repr(phi), *STANDIN_NOISE]  # fmt: skip
-    summary, out = run_with_robot(tmp_path, config, [standin])
-    assert summary["outcome"] == "complete" and summary["lost"] == [], summary
-    poses, cmds = robot_messages(out, "mixed", 1)
-    assert len(poses) > 1000 and len(cmds) >= 200  # 30 Hz poses, a cmd_vel a step
-    assert 0.1 < max(c.v for c in cmds) <= 0.22  # it drove, within a TurtleBot3's speed
-    assert (cmds[-1].v, cmds[-1].omega) == (0.0, 0.0)  # and was stopped at the end
-    assert all(abs(c.omega) <= 2.84 for c in cmds)
-    d, reference = scores(out), emulated(tmp_path, config)
-    print(f"mixed swarm d = {np.round(d, 2)}; all emulated d = {np.round(reference, 2)}")
-    assert d[-1] <= 1.5 * reference[-1] and d[-1] < FORMED
+    return config, run_with_robot(tmp_path, config, [standin])
 
 
-def test_the_ros2_path_forms_fourier1_within_1_5_times_the_emulated_run(tmp_path):
+def ros2_run(tmp_path) -> tuple:
     """A stand-in speaking only CDR (Odometry in its odom frame, Twist) on bridge-style
-    keys, the bridge, the world with that rover real (lockstep), the unchanged agents:
-    d(2) within 1.5 times the all-emulated unicycle run's (formed from period 2 on)."""
+    keys, the bridge, the world with that rover real (lockstep), the unchanged agents."""
     config = RunConfig(run_id="ros", n_agents=3, steps=201, robots=(2,), **FAST)
     x, y, phi = start_pose(config, 2)
     bridge_file = tmp_path / "robots.json"
@@ -124,21 +120,31 @@ def test_the_ros2_path_forms_fourier1_within_1_5_times_the_emulated_run(tmp_path
     standin = ["-m", "deploy.robot.standin", "--speak", "cdr", "--odom-key", "tb3_2/odom",
                "--cmd-key", "tb3_2/cmd_vel", "--seed", "3", *STANDIN_NOISE]  # fmt: skip
     bridge = ["-m", "deploy.robot.ros2_bridge", "--config", str(bridge_file)]
-    started = time.monotonic()
-    summary, out = run_with_robot(tmp_path, config, [standin, bridge])
-    took = time.monotonic() - started
-    assert summary["outcome"] == "complete" and summary["lost"] == [], summary
-    assert summary["rejected"].get("pose", {}) == {}
-    poses, cmds = robot_messages(out, "ros", 2)
-    assert len(cmds) >= 200 and all(math.isfinite(p.x) for p in poses)
-    d, reference = scores(out), emulated(tmp_path, config)
-    print(f"ROS 2 path d = {np.round(d, 2)}; all emulated d = {np.round(reference, 2)}; "
-          f"{took:.0f} s")  # fmt: skip
-    # within 1.5 times, not also under FORMED as the mixed swarm is: the real rover's poses
-    # come on the wall clock, and under load (11 on 2 cores) a d(10) was 29.9 against 27.7
-    assert len(d) == 2 and d[-1] <= 1.5 * reference[-1]
+    return config, run_with_robot(tmp_path, config, [standin, bridge])
 
 
+def realtime_run(tmp_path) -> tuple:
+    """Rover 1 real, realtime at 5 Hz: the freshest pose at each tick, the rover's command
+    driven as it arrives."""
+    config = RunConfig(run_id="rt", n_agents=3, steps=201, clock="realtime", rate=5.0,
+                       robots=(1,), **FAST)  # fmt: skip
+    x, y, phi = start_pose(config, 1)
+    standin = ["-m", "deploy.robot.standin", "--speak", "swarm", "--run", "rt", "--agent",
+               "1", "--x", repr(x), "--y", repr(y), "--phi", repr(phi), *STANDIN_NOISE]  # fmt: skip
+    return config, run_with_robot(tmp_path, config, [standin])
+
+
+RUNS = {"mixed": mixed_run, "ros2": ros2_run, "realtime": realtime_run}
+
+
+@pytest.fixture(scope="module")
+def robot_runs(tmp_path_factory):
+    """Each of RUNS started at once in a thread: {name: future of (config, (summary, log))}."""
+    with ThreadPoolExecutor(len(RUNS)) as pool:
+        yield {name: pool.submit(run, tmp_path_factory.mktemp(name)) for name, run in RUNS.items()}
+
+
+@pytest.mark.usefixtures("robot_runs")  # first: it runs while the three runs go
 def test_a_rover_whose_poses_stop_is_stopped_and_lost(tmp_path):
     """The stand-in killed mid-run: within pose_timeout the world sends its rover a zero
     cmd_vel and records robot-lost; the others run on to the end."""
@@ -179,17 +185,41 @@ def test_a_rover_whose_poses_stop_is_stopped_and_lost(tmp_path):
         procs.close()
 
 
-def test_a_mixed_swarm_in_realtime(tmp_path):
-    """Realtime, the freshest pose at each tick, the rover's command driven as it
-    arrives: the run completes, the rover is driven and stopped at the end, and d(2) is
-    within 1.5 times the all-emulated run's (driven only at the ticks, the real rover
-    lagged a tick: d(2) was about 70 against 24.6)."""
-    config = RunConfig(run_id="rt", n_agents=3, steps=201, clock="realtime", rate=5.0,
-                       robots=(1,), **FAST)  # fmt: skip
-    x, y, phi = start_pose(config, 1)
-    standin = ["-m", "deploy.robot.standin", "--speak", "swarm", "--run", "rt", "--agent",
-               "1", "--x", repr(x), "--y", repr(y), "--phi", repr(phi), *STANDIN_NOISE]  # fmt: skip
-    summary, out = run_with_robot(tmp_path, config, [standin])
+def test_a_mixed_swarm_with_a_stand_in_on_the_runs_keys_forms(tmp_path, robot_runs):
+    """mixed_run: two periods, d(2) within 1.5 times the all-emulated run's (formed from
+    period 2 on)."""
+    config, (summary, out) = robot_runs["mixed"].result()
+    assert summary["outcome"] == "complete" and summary["lost"] == [], summary
+    poses, cmds = robot_messages(out, "mixed", 1)
+    assert len(poses) > 1000 and len(cmds) >= 200  # 30 Hz poses, a cmd_vel a step
+    assert 0.1 < max(c.v for c in cmds) <= 0.22  # it drove, within a TurtleBot3's speed
+    assert (cmds[-1].v, cmds[-1].omega) == (0.0, 0.0)  # and was stopped at the end
+    assert all(abs(c.omega) <= 2.84 for c in cmds)
+    d, reference = scores(out), emulated(tmp_path, config)
+    print(f"mixed swarm d = {np.round(d, 2)}; all emulated d = {np.round(reference, 2)}")
+    assert d[-1] <= 1.5 * reference[-1] and d[-1] < FORMED
+
+
+def test_the_ros2_path_forms_fourier1_within_1_5_times_the_emulated_run(tmp_path, robot_runs):
+    """ros2_run: d(2) within 1.5 times the all-emulated unicycle run's (formed from period
+    2 on)."""
+    config, (summary, out) = robot_runs["ros2"].result()
+    assert summary["outcome"] == "complete" and summary["lost"] == [], summary
+    assert summary["rejected"].get("pose", {}) == {}
+    poses, cmds = robot_messages(out, "ros", 2)
+    assert len(cmds) >= 200 and all(math.isfinite(p.x) for p in poses)
+    d, reference = scores(out), emulated(tmp_path, config)
+    print(f"ROS 2 path d = {np.round(d, 2)}; all emulated d = {np.round(reference, 2)}")
+    # within 1.5 times, not also under FORMED as the mixed swarm is: the real rover's poses
+    # come on the wall clock, and under load (11 on 2 cores) a d(10) was 29.9 against 27.7
+    assert len(d) == 2 and d[-1] <= 1.5 * reference[-1]
+
+
+def test_a_mixed_swarm_in_realtime(tmp_path, robot_runs):
+    """realtime_run: the run completes, the rover is driven and stopped at the end, and
+    d(2) is within 1.5 times the all-emulated run's (driven only at the ticks, the real
+    rover lagged a tick: d(2) was about 70 against 24.6)."""
+    config, (summary, out) = robot_runs["realtime"].result()
     assert summary["outcome"] == "complete" and summary["lost"] == [], summary
     assert summary["ticks"]["rate_hz"] == pytest.approx(5.0, rel=0.05)
     poses, cmds = robot_messages(out, "rt", 1)

@@ -4,18 +4,15 @@ The evaluator's compiled kernels (recorder.evaluate.frechet_kernels) use no fast
 reduction whose order could follow the vector width, and the Python side calls no BLAS,
 LAPACK or numpy vector transcendental (whose kernels differ by CPU): the Umeyama start is
 a closed form with correctly rounded sums, the desired points come from Shape.point. The
-test that matters compiles the kernels for a generic x86-64 (NUMBA_CPU_NAME=generic, no
-AVX, no FMA) in a fresh process and compares its scores of a set of logs with the host's,
-bit for bit. And the search is not balanced on a knife's edge: perturbed starts, as a
-CPU's rounding would make them, reach the same optimum.
+test that matters, in test_warm_processes.py (it shares that file's compile), warms the
+kernels for a generic x86-64 (NUMBA_CPU_NAME=generic, no AVX, no FMA) in a fresh process
+and compares their scores of a set of logs with the host's, bit for bit. And the search
+is not balanced on a knife's edge: perturbed starts, as a CPU's rounding would make them,
+reach the same optimum.
 """
 
 from __future__ import annotations
 
-import json
-import os
-import subprocess
-import sys
 from pathlib import Path
 
 import numpy as np
@@ -28,48 +25,16 @@ from recorder.evaluate import similarity
 from recorder.evaluate.metric import complete_periods, desired_points, period_curves, run_data
 from recorder.logfile.log import read_log
 
-ROOT = Path(__file__).resolve().parents[3]
 SHAPES = ("fourier1", "fourier3", "square", "star", "heart", "circle")
 
-SCORE = """
-import json, sys
-import numba
-from recorder.logfile.log import read_log
-from recorder.evaluate.metric import evaluate_log
-out = {"cpu": numba.config.CPU_NAME or "host"}
-for path in sys.argv[1:]:
-    for resample in (1, 3):
-        ev = evaluate_log(read_log(path), resample=resample, workers=1)
-        out[f"{path} M={resample}"] = [
-            [s.d.hex(), *(v.hex() for v in s.transform.to_dict().values()),
-             *(v.hex() for v in s.per_agent.values())]
-            for s in ev.scores
-        ]
-print(json.dumps(out))
-"""
 
-
-CASES = [
-    dict(method=1, n_agents=4, shape={"kind": "builtin", "name": "fourier1"}),
-    dict(
-        method=2,
-        n_agents=5,
-        beta="achievement-decrease",
-        alpha=0.1,
-        shape={"kind": "builtin", "name": "heart"},
-    ),  # fmt: skip
-    dict(method=2, n_agents=3, beta="constant", shape={"kind": "builtin", "name": "square"}),
-]
-
-
-def _log(folder: Path, j: int) -> Path:
-    path = folder / f"log{j}.mcap"
-    run_inproc(RunConfig(run_id=f"p{j}", steps=300, **CASES[j]), path, viewing=False)
+def heart_log(folder: Path) -> Path:
+    """Method 2 (achievement-decrease), five agents on the heart, 300 steps."""
+    path = folder / "heart.mcap"
+    config = RunConfig(run_id="p", n_agents=5, steps=300, method=2, beta="achievement-decrease",
+                       alpha=0.1, shape={"kind": "builtin", "name": "heart"})  # fmt: skip
+    run_inproc(config, path, viewing=False)
     return path
-
-
-def _logs(folder: Path) -> list[Path]:
-    return [_log(folder, j) for j in range(len(CASES))]
 
 
 def test_umeyama_is_the_svd_form():
@@ -96,7 +61,7 @@ def test_perturbed_starts_reach_the_same_optimum(tmp_path):
     """Starts moved by 1e-12 (relative and absolute, in the search's frame: far more than
     a CPU's rounding) end within 1e-6 of the unperturbed search's mean distance (measured:
     up to 2e-7 on 16 periods of four runs; 1e-5 from starts moved by 1e-6)."""
-    log = read_log(_log(tmp_path, 1))
+    log = read_log(heart_log(tmp_path))
     run = run_data(log)
     shape = shape_from_spec(log.config.shape)
     rng = np.random.default_rng(5)
@@ -110,24 +75,3 @@ def test_perturbed_starts_reach_the_same_optimum(tmp_path):
         for _ in range(2):
             z = z0 * (1 + 1e-12 * rng.standard_normal(4)) + 1e-12 * rng.standard_normal(4)
             assert similarity.search(x_n, g_n, [z])[1] == pytest.approx(f0, rel=1e-6)
-
-
-@pytest.mark.processes  # compiles the kernels for another CPU in a subprocess: about a minute
-def test_kernels_compiled_for_a_generic_cpu_give_the_same_scores_bit_for_bit(tmp_path):
-    paths = [str(p) for p in _logs(tmp_path)]
-    results = []
-    for cpu in (None, "generic"):
-        env = {k: v for k, v in os.environ.items() if k != "NUMBA_CPU_NAME"}
-        if cpu:  # its own cache: the host's stays as it is
-            env.update(NUMBA_CPU_NAME=cpu, NUMBA_CACHE_DIR=str(tmp_path / "cache"))
-        done = subprocess.run(
-            [sys.executable, "-c", SCORE, *paths],
-            cwd=ROOT, env=env, capture_output=True, text=True, timeout=900,
-        )  # fmt: skip
-        assert done.returncode == 0, done.stderr
-        results.append(json.loads(done.stdout))
-    host, generic = results
-    assert (host.pop("cpu"), generic.pop("cpu")) == ("host", "generic")
-    assert len(host) == 6 and all(host.values())
-    for key in host:
-        assert host[key] == generic[key], key
