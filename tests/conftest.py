@@ -37,16 +37,16 @@ DEADLINE = 30.0
 
 # The test files that take longest, first: with -n (files handed out in collection order,
 # pyproject's addopts) each goes to a worker at the start, rather than last to a worker
-# that the others then wait for. The real-rover swarms are paced by the wall clock (about
-# 2.5 minutes, mostly asleep), and so, mostly, are the isolation tests (about 1.5 minutes:
-# a 12 s wait and a 12 s freeze); the paper report's quick run keeps both cores busy
-# meanwhile. Three files, one a worker of `-n 3`. After them the longest
-# files of the fast set (-m "not processes", where the three are not there), so that none
-# of those is handed out last, to one worker while the others wait.
+# that the others then wait for. The isolation tests are paced by the wall clock (about
+# 1.5 minutes, mostly asleep: a 12 s wait and a 12 s freeze), and so are the real-rover
+# swarms (about a minute: three at once); the paper report's quick run keeps both cores
+# busy meanwhile. Three files, one a worker of `-n 4`. After them the longest files of the
+# fast set (-m "not processes", where the three are not there), so that none of those is
+# handed out last, to one worker while the others wait.
 LONGEST_FIRST = (
-    "world/test_robots_swarm_processes.py",
     "deploy/test_isolation_processes.py",
     "deploy/test_paper_processes.py",
+    "world/test_robots_swarm_processes.py",
     "recorder/view/test_render.py",
     "deploy/test_evaluation.py",
     "recorder/evaluate/test_evaluate.py",
