@@ -8,9 +8,12 @@
 README's fast set, on every core) in a subprocess from the repository root; ``collect``:
 the same with ``--collect-only`` and no ``-n``. For each, wall and CPU seconds (the
 pytest process and every process it waited for: its xdist workers), the median over the
-runs, and the 1-minute load average before each run: on a machine whose load exceeds its
-cores the wall clock is mostly noise, the CPU seconds less so. Bar: the fast set under
-20 s of wall time on a 2-core machine.
+runs, the 1-minute load average before each run (on a machine whose load exceeds its
+cores the wall clock is mostly noise, the CPU seconds less so) and the machine's speed
+before each run: the CPU seconds of a fixed pure-Python loop (``machine_speed``; on the
+2-core machine it took 0.9-1.6 s in one afternoon, with the same code and no other load,
+and the fast set's CPU follows it). Bar: the fast set under 20 s of wall time on a 2-core
+machine.
 
 ``--against REV``: a clone of this repository at REV (its committed files) in a temporary
 folder, the evaluator's kernels compiled there (``python -m recorder.evaluate.warm``, as
@@ -41,10 +44,19 @@ BASE = [sys.executable, "-m", "pytest", "-q", "-p", "no:cacheprovider", "-m", "n
 COMMANDS = {"fast": [*BASE, "-n", "auto"], "collect": [*BASE, "--collect-only"]}
 
 
-def timed(cmd: list[str], cwd: Path) -> tuple[float, float, float]:
-    """(wall, CPU seconds, load before) of ``cmd`` in ``cwd``; RuntimeError naming its
-    exit status and the end of its output if it fails."""
-    load = os.getloadavg()[0]
+def machine_speed() -> float:
+    """CPU seconds of five million additions of squares in pure Python: this machine's
+    speed right now (lower is faster)."""
+    start, total = time.process_time(), 0
+    for i in range(5_000_000):
+        total += i * i
+    return time.process_time() - start
+
+
+def timed(cmd: list[str], cwd: Path) -> tuple[float, float, float, float]:
+    """(wall, CPU seconds, load before, machine_speed before) of ``cmd`` in ``cwd``;
+    RuntimeError naming its exit status and the end of its output if it fails."""
+    load, speed = os.getloadavg()[0], machine_speed()
     cpu0, start = children_cpu(), time.perf_counter()
     tests_env = {k: v for k, v in os.environ.items() if k != ENV}  # their figures are not ours
     done = subprocess.run(cmd, cwd=cwd, capture_output=True, text=True, env=tests_env)
@@ -52,13 +64,14 @@ def timed(cmd: list[str], cwd: Path) -> tuple[float, float, float]:
     if done.returncode != 0:
         said = (done.stdout.strip() + "\n" + done.stderr.strip()).strip()[-1500:]
         raise RuntimeError(f"{' '.join(cmd[2:])} in {cwd}: exit {done.returncode}:\n{said}")
-    return wall, cpu, load
+    return wall, cpu, load, speed
 
 
-def show(name: str, where: str, rows: list[tuple[float, float, float]]) -> tuple[float, float]:
+def show(name: str, where: str, rows: list[tuple[float, ...]]) -> tuple[float, float]:
     wall = statistics.median(r[0] for r in rows)
     cpu = statistics.median(r[1] for r in rows)
-    runs = ", ".join(f"{w:.1f} s (CPU {c:.1f}, load {ld:.1f})" for w, c, ld in rows)
+    runs = ", ".join(f"{w:.1f} s (CPU {c:.1f}, load {ld:.1f}, speed {sp:.2f} s)"
+                     for w, c, ld, sp in rows)  # fmt: skip
     print(f"{name:8s}{where:>10s}: median {wall:.1f} s wall, {cpu:.1f} s CPU   [{runs}]")
     return wall, cpu
 

@@ -35,9 +35,10 @@ def agents(n):
     return [f"agent-{i}" for i in range(n)]
 
 
-def run_beside(tmp_path, *intruders, steps=4000, seconds=12.0, rate=100_000.0):
-    """A 5-agent lockstep run (run id ``t``) with ``intruders`` (intruder.py modes) on its
-    bus; the run's config, result, its log and what each intruder printed."""
+def run_beside(tmp_path, *intruders, steps=4000, seconds=12.0, rate=100_000.0, pace=None):
+    """A 5-agent lockstep run (run id ``t``, at most ``pace`` steps a second) with
+    ``intruders`` (intruder.py modes) on its bus; the run's config, result, its log and
+    what each intruder printed."""
     config = RunConfig(run_id="t", n_agents=5, method=2, steps=steps, seed=3)
     port = free_tcp_port()
     procs = [
@@ -49,7 +50,7 @@ def run_beside(tmp_path, *intruders, steps=4000, seconds=12.0, rate=100_000.0):
         for mode in intruders
     ]
     try:
-        options = SwarmOptions(endpoint=f"tcp/127.0.0.1:{port}", progress=False)
+        options = SwarmOptions(endpoint=f"tcp/127.0.0.1:{port}", progress=False, pace=pace)
         result = run_swarm(config, tmp_path / "run.mcap", options)
     finally:
         for proc in procs:
@@ -82,8 +83,12 @@ def test_floods_and_giant_messages_cost_the_flooder(tmp_path):
     """Small msgpack maps as fast as one client can put them (asked 100,000 a second, for
     5 s; the 12 s case by hand: docs/architecture.md) on a key no node uses and on agent
     0's cmd key, and 30 messages of 10 MB, at once: refused where they enter the hub.
-    Before the Guard the cmd flood alone changed the run's states."""
-    config, result, log, said = run_beside(tmp_path, "flood-key", "flood-cmd", "giant", seconds=5.0)
+    Before the Guard the cmd flood alone changed the run's states. The run outlasts the
+    floods however fast the machine: 4,000 steps at --pace 400, at least 10 s (flat out,
+    it once ended before a flooder had said what it sent)."""
+    config, result, log, said = run_beside(
+        tmp_path, "flood-key", "flood-cmd", "giant", seconds=5.0, pace=400.0
+    )
     sent = [int(s[-1]) for s in said if s[-2:-1] == ["sent"]]
     assert len(sent) == 3 and min(sent[:2]) > 50_000 and sent[2] == 30, said
     assert_clean(tmp_path, config, result, log)
