@@ -84,10 +84,10 @@ def test_floods_and_giant_messages_cost_the_flooder(tmp_path):
     5 s; the 12 s case by hand: docs/architecture.md) on a key no node uses and on agent
     0's cmd key, and 30 messages of 10 MB, at once: refused where they enter the hub.
     Before the Guard the cmd flood alone changed the run's states. The run outlasts the
-    floods however fast the machine: 4,000 steps at --pace 400, at least 10 s (flat out,
+    floods however fast the machine: 4,000 steps at --pace 250, at least 16 s (flat out,
     it once ended before a flooder had said what it sent)."""
     config, result, log, said = run_beside(
-        tmp_path, "flood-key", "flood-cmd", "giant", seconds=5.0, pace=400.0
+        tmp_path, "flood-key", "flood-cmd", "giant", seconds=5.0, pace=250.0
     )
     sent = [int(s[-1]) for s in said if s[-2:-1] == ["sent"]]
     assert len(sent) == 3 and min(sent[:2]) > 50_000 and sent[2] == 30, said
