@@ -100,13 +100,19 @@ def robot_messages(path, run: str, agent: int) -> tuple[list[Pose], list[CmdVel]
 # takes about as long as one of them.
 
 
+def swarm_standin(config: RunConfig, agent: int) -> list[str]:
+    """The stand-in for rover ``agent`` speaking the run's pose/cmd_vel keys (msgpack), from
+    where the world would start it, with STANDIN_NOISE."""
+    x, y, phi = start_pose(config, agent)
+    return ["-m", "deploy.robot.standin", "--speak", "swarm", "--run", config.run_id,
+            "--agent", str(agent), "--x", repr(x), "--y", repr(y), "--phi", repr(phi),
+            *STANDIN_NOISE]  # fmt: skip
+
+
 def mixed_run(tmp_path) -> tuple:
     """Rover 1 real (pose in, cmd_vel out, msgpack), rovers 0 and 2 emulated; lockstep."""
     config = RunConfig(run_id="mixed", n_agents=3, steps=201, robots=(1,), **FAST)
-    x, y, phi = start_pose(config, 1)
-    standin = ["-m", "deploy.robot.standin", "--speak", "swarm", "--run", "mixed", "--agent",
-               "1", "--x", repr(x), "--y", repr(y), "--phi", repr(phi), *STANDIN_NOISE]  # fmt: skip
-    return config, run_with_robot(tmp_path, config, [standin])
+    return config, run_with_robot(tmp_path, config, [swarm_standin(config, 1)])
 
 
 def ros2_run(tmp_path) -> tuple:
@@ -128,10 +134,7 @@ def realtime_run(tmp_path) -> tuple:
     driven as it arrives."""
     config = RunConfig(run_id="rt", n_agents=3, steps=201, clock="realtime", rate=5.0,
                        robots=(1,), **FAST)  # fmt: skip
-    x, y, phi = start_pose(config, 1)
-    standin = ["-m", "deploy.robot.standin", "--speak", "swarm", "--run", "rt", "--agent",
-               "1", "--x", repr(x), "--y", repr(y), "--phi", repr(phi), *STANDIN_NOISE]  # fmt: skip
-    return config, run_with_robot(tmp_path, config, [standin])
+    return config, run_with_robot(tmp_path, config, [swarm_standin(config, 1)])
 
 
 RUNS = {"mixed": mixed_run, "ros2": ros2_run, "realtime": realtime_run}
