@@ -42,7 +42,11 @@ NAME = "recorder"
 # makes Zenoh wait: the link's TCP buffers (bus.session) fill, then the world's reliable,
 # blocking puts wait. What a killed recorder loses: docs/log.md.
 CHANNEL_STEPS = 64
-IDLE_SLEEP = 0.001
+# an idle loop naps, from IDLE_FIRST doubling up to IDLE_LONGEST while nothing comes: a
+# recorder waiting between paced steps woke 1,000 times a second and spent about 9 % of a
+# core on it (docs/speed.md); in a flat-out run the channel is never empty for long
+IDLE_FIRST = 0.001
+IDLE_LONGEST = 0.016
 HOUSEKEEPING_EVERY = 64  # messages between looks at the clock, the world's token, signals
 REPORT_EVERY = 0.25  # seconds: the flushed report again (one the world missed is not lost)
 
@@ -172,10 +176,12 @@ def _record(
 
     try:
         count = 0
+        nap = IDLE_FIRST
         while True:
             sample = subscriber.try_recv()
             now = time.monotonic()
             if sample is not None:
+                nap = IDLE_FIRST
                 if not world_seen:
                     watch_world()  # the world's token before its first message (its run-end)
                 take(sample, now)
@@ -202,7 +208,8 @@ def _record(
                 why, status = f"no world on {keys.world_token(run)} within {cfg.wait:g} s", 1
                 break
             if sample is None:
-                time.sleep(IDLE_SLEEP)
+                stop.wait(nap)  # a signal ends the nap
+                nap = min(2 * nap, IDLE_LONGEST)
     finally:
         for _ in range(capacity):  # what is already here, not a flood's worth more
             sample = subscriber.try_recv()
