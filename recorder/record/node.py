@@ -42,9 +42,9 @@ NAME = "recorder"
 # makes Zenoh wait: the link's TCP buffers (bus.session) fill, then the world's reliable,
 # blocking puts wait. What a killed recorder loses: docs/log.md.
 CHANNEL_STEPS = 64
-# an idle loop naps, from IDLE_FIRST doubling up to IDLE_LONGEST while nothing comes: a
-# recorder waiting between paced steps woke 1,000 times a second and spent about 9 % of a
-# core on it (docs/speed.md); in a flat-out run the channel is never empty for long
+# an idle loop naps, from IDLE_FIRST doubling up to IDLE_LONGEST while nothing comes (a
+# recorder between paced steps woke 1,000 times a second); in a flat-out run the channel
+# is never empty for long, and the world may run recorder_lead steps ahead of it
 IDLE_FIRST = 0.001
 IDLE_LONGEST = 0.016
 HOUSEKEEPING_EVERY = 64  # messages between looks at the clock, the world's token, signals
