@@ -84,10 +84,10 @@ def test_floods_and_giant_messages_cost_the_flooder(tmp_path):
     5 s; the 12 s case by hand: docs/architecture.md) on a key no node uses and on agent
     0's cmd key, and 30 messages of 10 MB, at once: refused where they enter the hub.
     Before the Guard the cmd flood alone changed the run's states. The run outlasts the
-    floods however fast the machine: 4,000 steps at --pace 250, at least 16 s (flat out,
+    floods however fast the machine: 1,600 steps at --pace 100, at least 16 s (flat out,
     it once ended before a flooder had said what it sent)."""
     config, result, log, said = run_beside(
-        tmp_path, "flood-key", "flood-cmd", "giant", seconds=5.0, pace=250.0
+        tmp_path, "flood-key", "flood-cmd", "giant", steps=1600, seconds=5.0, pace=100.0
     )
     sent = [int(s[-1]) for s in said if s[-2:-1] == ["sent"]]
     assert len(sent) == 3 and min(sent[:2]) > 50_000 and sent[2] == 30, said
@@ -99,13 +99,13 @@ def test_a_second_process_with_an_agents_index_is_refused(tmp_path):
     """A second ``python -m agents --id 2`` joins the running run: the hub refuses its node
     id (agent 2 holds it), it tells the world and exits 4; the world names it in an event
     and the summary, and the run's states are the clean run's. The run outlasts the
-    second agent's 12 s of tries (ID_TAKEN_WAIT) however fast the machine: 1,500 steps at
-    --pace 50, at least 30 s (flat out, 12,000 steps ended first once)."""
+    second agent's 12 s of tries (ID_TAKEN_WAIT) however fast the machine: 750 steps at
+    --pace 25, at least 30 s (flat out, 12,000 steps ended first once)."""
     port = free_tcp_port()
     out = tmp_path / "run.mcap"
     launcher = subprocess.Popen(
         [sys.executable, str(RUN_SWARM), "--agents", "5", "--method", "2", "--seed", "3",
-         "--steps", "1500", "--pace", "50", "--run-id", "t", "--out", str(out),
+         "--steps", "750", "--pace", "25", "--run-id", "t", "--out", str(out),
          "--no-progress", "--no-eval", "--endpoint", f"tcp/127.0.0.1:{port}"],
         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=tmp_path,
     )  # fmt: skip
@@ -133,7 +133,7 @@ def test_a_second_process_with_an_agents_index_is_refused(tmp_path):
     assert [(e.kind, e.agent) for e in events if e.kind == "agent-refused"] == [
         ("agent-refused", 2)
     ]
-    config = RunConfig(run_id="t", n_agents=5, method=2, steps=1500, seed=3)
+    config = RunConfig(run_id="t", n_agents=5, method=2, steps=750, seed=3)
     run_inproc(config, tmp_path / "inproc.mcap")
     assert [s.encode() for s in log.states()] == [
         s.encode() for s in read_log(tmp_path / "inproc.mcap").states()
@@ -150,7 +150,7 @@ def test_an_agent_that_loses_a_live_world_waits_rejoins_and_is_named(tmp_path):
         # at least 35 s: the run outlasts the 12 s freeze (from about step 150) and the
         # reconnection (idle: at once) however fast the machine (flat out, 15,000 steps
         # ended first in CI)
-        [sys.executable, str(RUN_SWARM), "--agents", "3", "--steps", "1750", "--pace", "50",
+        [sys.executable, str(RUN_SWARM), "--agents", "3", "--steps", "875", "--pace", "25",
          "--run-id", "t", "--out", str(out), "--no-progress", "--no-eval", "--restart",
          "agents", "--endpoint", f"tcp/127.0.0.1:{port}"],
         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=tmp_path,
