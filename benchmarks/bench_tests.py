@@ -10,10 +10,11 @@ the same with ``--collect-only`` and no ``-n``. For each, wall and CPU seconds (
 pytest process and every process it waited for: its xdist workers), the median over the
 runs, the 1-minute load average before each run (on a machine whose load exceeds its
 cores the wall clock is mostly noise, the CPU seconds less so) and the machine's speed
-before each run: the CPU seconds of a fixed pure-Python loop (``machine_speed``; on the
-2-core machine it took 0.9-1.6 s in one afternoon, with the same code and no other load,
-and the fast set's CPU follows it). Bar: the fast set under 20 s of wall time on a 2-core
-machine.
+before each run: the CPU seconds of a fixed pure-Python loop (``machine_speed``), a hint
+only. On the 2-core machine, on the evening of 2026-12-22, the same code's fast set took
+54-66 CPU-s with this loop at 0.43-0.67 s, and 40 CPU-s with it at 0.36-0.38 s: the tests
+moved by half, the loop by a fifth. Only ``--against``, in turns, compares two revisions.
+Bar: the fast set under 20 s of wall time on a 2-core machine.
 
 ``--against REV``: a clone of this repository at REV (its committed files) in a temporary
 folder, the evaluator's kernels compiled there (``python -m recorder.evaluate.warm``, as
