@@ -46,8 +46,9 @@ COMMANDS = {"fast": [*BASE, "-n", "auto"], "collect": [*BASE, "--collect-only"]}
 
 
 def machine_speed() -> float:
-    """CPU seconds of five million additions of squares in pure Python: this machine's
-    speed right now (lower is faster)."""
+    """CPU seconds of five million additions of squares in pure Python (lower is faster):
+    a hint of this machine's speed right now, which the tests' CPU does not follow in
+    proportion (module doc)."""
     start, total = time.process_time(), 0
     for i in range(5_000_000):
         total += i * i
